@@ -1,0 +1,676 @@
+//! `BatchEnv`: N half cars stepped together.
+//!
+//! ## Description
+//! Each car is MODEL.md's 5-DOF half car with a passenger seat on its own ISO 8608 random road
+//! (stream `seed + car_index`). One `step` holds the action for a control period of `sim.substeps`
+//! RK4 steps of `sim.dt`, then reports observations, reward and flags.
+//!
+//! ## Observation (float32, each channel divided by its passive RMS: O(1) values)
+//! | preset | channels |
+//! |---|---|
+//! | `paper` | body acceleration z̈_b (m/s²) |
+//! | `sensors` | z̈_b (m/s²), θ̈ (rad/s²), z̈_p (m/s²), d_f, d_r (m), ḋ_f, ḋ_r (m/s), front/rear body-corner velocity ż_b ± (a, b) θ̇ (m/s) |
+//! | `full` | the 12 states `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur, q_f, q_r]` (SI) |
+//!
+//! The physical value is `obs × scale` ([`EnvSpec::obs_scales`]); accelerations are those at the
+//! end of the step under the action just applied.
+//!
+//! ## Action
+//! `[front, rear]` in [−1, 1] (clipped; NaN/inf rejected): a force `a·max_force` (`active`), an
+//! average damping in [c_min, c_max] (`semi_active`), or ignored (`passive`).
+//!
+//! ## Reward
+//! `−J(t)` of MODEL.md §6 averaged over the control period's physics steps (J = 1 on average for
+//! the linear passive car).
+//!
+//! ## Starting state
+//! Road drawn from its stationary distribution, car at rest in static equilibrium on it.
+//!
+//! ## Episode end
+//! Truncated after `sim.duration`; terminated when a state is non-finite or a displacement exceeds
+//! 0.5 m. Autoreset `NEXT_STEP` (see `halfcar_protocol::vecenv`).
+//!
+//! ## Arguments
+//! A [`Config`], the number of cars, and the seed given to `reset`.
+//!
+//! ## Version history
+//! * v0: initial release.
+
+use crate::damper::{stepper_angle_deg, SemiActiveMap};
+use crate::linear::{PassiveReference, StateSpace};
+use crate::metrics::{WkFilter, METRIC_NAMES};
+use crate::model::{derivatives, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES};
+use crate::params::{Config, ControlMode, ObservationPreset, RearRoad};
+use crate::rng;
+use crate::road::{rear_delay_steps, start, RoadFilter};
+use halfcar_protocol::{check_actions_finite, check_step_buffers, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+
+/// Cars per tile: one AVX-512 register of f64. The kernel is written lane by lane over a tile.
+pub const LANES: usize = 8;
+/// Tiles per parallel work item (256 cars): the grain of the rayon split.
+const TILES_PER_CHUNK: usize = 32;
+/// Cars per parallel work item.
+pub const CHUNK_CARS: usize = LANES * TILES_PER_CHUNK;
+/// Displacement beyond which an episode terminates, m.
+pub const DIVERGENCE_LIMIT: f64 = 0.5;
+
+type L = [f64; LANES];
+const Z: L = [0.0; LANES];
+
+/// Per-tile state, structure of arrays over `LANES` cars.
+#[derive(Clone, Debug)]
+struct Tile {
+    x: [L; 10],
+    qf: L,
+    qr: L,
+    rng: [u64; LANES],
+    wk: [L; 8],
+    // inputs held over the control period
+    u_f: L,
+    u_r: L,
+    cef: L,
+    ccf: L,
+    cer: L,
+    ccr: L,
+    ang_f: L,
+    ang_r: L,
+    // outputs at the current state
+    acc_b: L,
+    acc_th: L,
+    acc_p: L,
+    // physics steps since the episode started
+    steps: L,
+    /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
+    live: L,
+    pending: [bool; LANES],
+    // accumulators (warm-up excluded)
+    sum: [L; 7],
+    sumsq: [L; 7],
+    j_sum: L,
+    aw_sq: L,
+    liftoff: L,
+    fsq_f: L,
+    fsq_r: L,
+    peak: L,
+    ang_sum_f: L,
+    ang_sum_r: L,
+    samples: L,
+    /// front-road history for the delayed rear road: `hist_len` slots, ring indexed by `pos`
+    hist: Vec<L>,
+}
+
+impl Tile {
+    fn new(hist_len: usize) -> Self {
+        Self {
+            x: [Z; 10],
+            qf: Z,
+            qr: Z,
+            rng: [0; LANES],
+            wk: [Z; 8],
+            u_f: Z,
+            u_r: Z,
+            cef: Z,
+            ccf: Z,
+            cer: Z,
+            ccr: Z,
+            ang_f: Z,
+            ang_r: Z,
+            acc_b: Z,
+            acc_th: Z,
+            acc_p: Z,
+            steps: Z,
+            live: Z,
+            pending: [false; LANES],
+            sum: [Z; 7],
+            sumsq: [Z; 7],
+            j_sum: Z,
+            aw_sq: Z,
+            liftoff: Z,
+            fsq_f: Z,
+            fsq_r: Z,
+            peak: Z,
+            ang_sum_f: Z,
+            ang_sum_r: Z,
+            samples: Z,
+            hist: vec![Z; hist_len],
+        }
+    }
+
+    fn clear_metrics(&mut self, l: usize) {
+        for k in 0..7 {
+            self.sum[k][l] = 0.0;
+            self.sumsq[k][l] = 0.0;
+        }
+        for a in [
+            &mut self.j_sum,
+            &mut self.aw_sq,
+            &mut self.liftoff,
+            &mut self.fsq_f,
+            &mut self.fsq_r,
+            &mut self.peak,
+            &mut self.ang_sum_f,
+            &mut self.ang_sum_r,
+            &mut self.samples,
+        ] {
+            a[l] = 0.0;
+        }
+    }
+}
+
+/// Constants of the hot loop, copied by value.
+#[derive(Clone, Copy, Debug)]
+struct Kernel {
+    plant: Plant,
+    road: RoadFilter,
+    delayed: bool,
+    delay: (usize, f64),
+    hist_len: usize,
+    h: f64,
+    mult: [f64; 7],
+    wk: WkFilter,
+    warmup: f64,
+    episode_phys: f64,
+    static_f: f64,
+    static_r: f64,
+    substeps: usize,
+}
+
+/// Advances every lane of a tile by one control period; writes the mean cost per lane.
+#[inline(never)]
+fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, cost: &mut L) {
+    *cost = Z;
+    let p = k.plant;
+    let h = k.h;
+    let h2 = 0.5 * h;
+    let h6 = h / 6.0;
+    for s in 0..k.substeps {
+        let newest = (pos + s + 1) % k.hist_len;
+        // road update (exact AR(1) step); the delayed rear road reads the front history
+        let mut qf1 = Z;
+        let mut qr1 = Z;
+        for l in 0..LANES {
+            let (n1, n2) = rng::normal_pair(&mut t.rng[l]);
+            qf1[l] = k.road.next(t.qf[l], n1);
+            qr1[l] = k.road.next(t.qr[l], n2);
+        }
+        if k.delayed {
+            // hist_len = whole delay + 2, so both indices are in range without underflow
+            let rear_a = (newest + k.hist_len - k.delay.0) % k.hist_len;
+            let rear_b = (newest + k.hist_len - k.delay.0 - 1) % k.hist_len;
+            t.hist[newest] = qf1;
+            let (a, b) = (t.hist[rear_a], t.hist[rear_b]);
+            for l in 0..LANES {
+                qr1[l] = (1.0 - k.delay.1) * a[l] + k.delay.1 * b[l];
+            }
+        }
+        for l in 0..LANES {
+            let inp = StrutInput {
+                u_f: t.u_f[l],
+                u_r: t.u_r[l],
+                c_ext_f: t.cef[l],
+                c_comp_f: t.ccf[l],
+                c_ext_r: t.cer[l],
+                c_comp_r: t.ccr[l],
+            };
+            let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
+            let (q0f, q0r) = (t.qf[l], t.qr[l]);
+            let (q1f, q1r) = (qf1[l], qr1[l]);
+            let (qmf, qmr) = (0.5 * (q0f + q1f), 0.5 * (q0r + q1r));
+            let (k1, _) = derivatives(&x, q0f, q0r, &inp, &p);
+            let x2: [f64; 10] = std::array::from_fn(|i| x[i] + h2 * k1[i]);
+            let (k2, _) = derivatives(&x2, qmf, qmr, &inp, &p);
+            let x3: [f64; 10] = std::array::from_fn(|i| x[i] + h2 * k2[i]);
+            let (k3, _) = derivatives(&x3, qmf, qmr, &inp, &p);
+            let x4: [f64; 10] = std::array::from_fn(|i| x[i] + h * k3[i]);
+            let (k4, _) = derivatives(&x4, q1f, q1r, &inp, &p);
+            let xn: [f64; 10] = std::array::from_fn(|i| x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+            let (dx, f) = derivatives(&xn, q1f, q1r, &inp, &p);
+            for i in 0..10 {
+                t.x[i][l] = xn[i];
+            }
+            t.qf[l] = q1f;
+            t.qr[l] = q1r;
+            t.acc_b[l] = dx[6];
+            t.acc_th[l] = dx[7];
+            t.acc_p[l] = dx[5];
+            let y = [
+                dx[6],
+                dx[7],
+                dx[5],
+                xn[1] + p.a * xn[2] - xn[3],
+                xn[1] - p.b * xn[2] - xn[4],
+                f.f_tf,
+                f.f_tr,
+            ];
+            let j = k.mult[0] * y[0] * y[0]
+                + k.mult[1] * y[1] * y[1]
+                + k.mult[2] * y[2] * y[2]
+                + k.mult[3] * y[3] * y[3]
+                + k.mult[4] * y[4] * y[4]
+                + k.mult[5] * y[5] * y[5]
+                + k.mult[6] * y[6] * y[6];
+            cost[l] += j;
+            // ISO 2631-1 Wk on the passenger acceleration
+            let mut wk: [f64; 8] = std::array::from_fn(|i| t.wk[i][l]);
+            let aw = k.wk.filter(dx[5], &mut wk);
+            for i in 0..8 {
+                t.wk[i][l] = wk[i];
+            }
+            let steps = t.steps[l] + 1.0;
+            t.steps[l] = steps;
+            let m = if steps > k.warmup { t.live[l] } else { 0.0 };
+            for i in 0..7 {
+                t.sum[i][l] += m * y[i];
+                t.sumsq[i][l] += m * y[i] * y[i];
+            }
+            t.j_sum[l] += m * j;
+            t.aw_sq[l] += m * aw * aw;
+            let lift = if f.f_tf > k.static_f || f.f_tr > k.static_r { m } else { 0.0 };
+            t.liftoff[l] += lift;
+            t.fsq_f[l] += m * t.u_f[l] * t.u_f[l];
+            t.fsq_r[l] += m * t.u_r[l] * t.u_r[l];
+            let pk = t.u_f[l].abs().max(t.u_r[l].abs()) * m;
+            t.peak[l] = t.peak[l].max(pk);
+            t.ang_sum_f[l] += m * t.ang_f[l];
+            t.ang_sum_r[l] += m * t.ang_r[l];
+            t.samples[l] += m;
+        }
+    }
+    let inv = 1.0 / k.substeps as f64;
+    for c in cost.iter_mut() {
+        *c *= inv;
+    }
+}
+
+/// How the batched env turns configuration into channels and inputs.
+#[derive(Clone, Debug)]
+struct Derived {
+    kernel: Kernel,
+    semi: SemiActiveMap,
+    passive_c: (f64, f64),
+    passive_angle: f64,
+    inv_scales: Vec<f64>,
+}
+
+/// N half cars stepped in lockstep; implements [`VecEnv`]. See the module docs.
+#[derive(Clone, Debug)]
+pub struct BatchEnv {
+    config: Config,
+    spec: EnvSpec,
+    reference: PassiveReference,
+    d: Derived,
+    tiles: Vec<Tile>,
+    pos: usize,
+    is_reset: bool,
+}
+
+/// Observation channel names and their passive RMS scales for a preset.
+pub fn observation_channels(config: &Config) -> (Vec<String>, Vec<f64>) {
+    let ss = StateSpace::new(config);
+    let p = ss.covariance().expect("passive plant is stable");
+    let (a, b) = (config.vehicle.cg_to_front_axle, config.vehicle.cg_to_rear_axle);
+    let row = |entries: &[(usize, f64)]| {
+        let mut r = DMatrix::zeros(1, 12);
+        for &(j, v) in entries {
+            r[(0, j)] = v;
+        }
+        r
+    };
+    let rms = |r: &DMatrix<f64>| StateSpace::mean_squares(r, &p)[0].sqrt();
+    let c_row = |i: usize| ss.c.rows(i, 1).into_owned();
+    match config.observation {
+        ObservationPreset::Paper => (vec!["body_acc".into()], vec![rms(&c_row(0))]),
+        ObservationPreset::Sensors => {
+            let rows = [
+                ("body_acc", c_row(0)),
+                ("pitch_acc", c_row(1)),
+                ("passenger_acc", c_row(2)),
+                ("front_travel", c_row(3)),
+                ("rear_travel", c_row(4)),
+                ("front_travel_rate", row(&[(6, 1.0), (7, a), (8, -1.0)])),
+                ("rear_travel_rate", row(&[(6, 1.0), (7, -b), (9, -1.0)])),
+                ("front_body_velocity", row(&[(6, 1.0), (7, a)])),
+                ("rear_body_velocity", row(&[(6, 1.0), (7, -b)])),
+            ];
+            (rows.iter().map(|r| r.0.to_string()).collect(), rows.iter().map(|r| rms(&r.1)).collect())
+        }
+        ObservationPreset::Full => (
+            STATE_NAMES.iter().map(|s| s.to_string()).collect(),
+            (0..12).map(|i| p[(i, i)].sqrt()).collect(),
+        ),
+    }
+}
+
+impl BatchEnv {
+    /// A batch of `num_envs` cars (≥ 1) configured by `config` (validated here).
+    pub fn new(config: Config, num_envs: usize) -> Result<Self, EnvError> {
+        config.validate().map_err(|e| EnvError::Config(e.to_string()))?;
+        if num_envs == 0 {
+            return Err(EnvError::Config("num_envs = 0 is out of range: at least 1 car".into()));
+        }
+        let reference = PassiveReference::new(&config);
+        let (obs_names, obs_scales) = observation_channels(&config);
+        let sim = &config.sim;
+        let delay = rear_delay_steps(config.vehicle.wheelbase(), config.road.speed, sim.dt);
+        let delayed = config.road.rear == RearRoad::Delayed;
+        let hist_len = if delayed { delay.0 + 2 } else { 1 };
+        let (static_f, static_r) = static_tyre_loads(&config.vehicle);
+        let kernel = Kernel {
+            plant: Plant::from_config(&config),
+            road: RoadFilter::new(&config.road, sim.dt),
+            delayed,
+            delay,
+            hist_len,
+            h: sim.dt,
+            mult: reference.cost_multipliers(&config.cost.weights),
+            wk: WkFilter::new(sim.dt),
+            warmup: sim.warmup_steps() as f64,
+            episode_phys: (sim.episode_steps() * sim.substeps as u64) as f64,
+            static_f,
+            static_r,
+            substeps: sim.substeps as usize,
+        };
+        let passive_c = config.damper.coefficients();
+        let d = Derived {
+            kernel,
+            semi: SemiActiveMap::new(&config.damper, &config.control),
+            passive_c,
+            passive_angle: stepper_angle_deg(0.5 * (passive_c.0 + passive_c.1)),
+            inv_scales: obs_scales.iter().map(|s| 1.0 / s).collect(),
+        };
+        let spec = EnvSpec {
+            num_envs,
+            obs_dim: obs_names.len(),
+            act_dim: 2,
+            obs_names,
+            obs_scales,
+            max_episode_steps: sim.episode_steps(),
+            control_dt: sim.control_dt(),
+            metric_names: METRIC_NAMES.iter().map(|s| s.to_string()).collect(),
+        };
+        let tiles = vec![Tile::new(hist_len); num_envs.div_ceil(LANES)];
+        Ok(Self { config, spec, reference, d, tiles, pos: 0, is_reset: false })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The passive reference mean squares used by the cost.
+    pub fn reference(&self) -> &PassiveReference {
+        &self.reference
+    }
+
+    /// The 12-entry state of car `i` (`[mechanical 10, q_f, q_r]`).
+    pub fn state(&self, i: usize) -> [f64; 12] {
+        let (t, l) = (&self.tiles[i / LANES], i % LANES);
+        let mut s = [0.0; 12];
+        for k in 0..10 {
+            s[k] = t.x[k][l];
+        }
+        s[10] = t.qf[l];
+        s[11] = t.qr[l];
+        s
+    }
+
+    /// `(body, pitch, passenger)` accelerations of car `i` at the end of the last step.
+    pub fn accelerations(&self, i: usize) -> [f64; 3] {
+        let (t, l) = (&self.tiles[i / LANES], i % LANES);
+        [t.acc_b[l], t.acc_th[l], t.acc_p[l]]
+    }
+
+    /// Number of cars whose observation is written (the rest of the last tile is padding).
+    fn num_cars(&self) -> usize {
+        self.spec.num_envs
+    }
+}
+
+/// Starts a new episode in lane `l` of tile `t` (stream state already set).
+fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, pos: usize) {
+    let mode = if k.delayed { RearRoad::Delayed } else { RearRoad::Independent };
+    let (qf, qr, hist) = start(&k.road, mode, k.delay, &mut t.rng[l]);
+    let qr = if k.delayed {
+        let n = hist.len();
+        for (age, v) in hist.iter().rev().enumerate() {
+            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
+        }
+        (1.0 - k.delay.1) * hist[n - 1 - k.delay.0] + k.delay.1 * hist[n - 2 - k.delay.0]
+    } else {
+        qr
+    };
+    t.qf[l] = qf;
+    t.qr[l] = qr;
+    let x = static_equilibrium(qf, qr, &k.plant);
+    for i in 0..10 {
+        t.x[i][l] = x[i];
+    }
+    for i in 0..8 {
+        t.wk[i][l] = 0.0;
+    }
+    t.acc_b[l] = 0.0;
+    t.acc_th[l] = 0.0;
+    t.acc_p[l] = 0.0;
+    t.steps[l] = 0.0;
+    t.pending[l] = false;
+}
+
+fn write_obs(t: &Tile, l: usize, preset: ObservationPreset, k: &Kernel, inv: &[f64], out: &mut [f32]) {
+    let p = &k.plant;
+    let x = |i: usize| t.x[i][l];
+    match preset {
+        ObservationPreset::Paper => out[0] = (t.acc_b[l] * inv[0]) as f32,
+        ObservationPreset::Sensors => {
+            let v = [
+                t.acc_b[l],
+                t.acc_th[l],
+                t.acc_p[l],
+                x(1) + p.a * x(2) - x(3),
+                x(1) - p.b * x(2) - x(4),
+                x(6) + p.a * x(7) - x(8),
+                x(6) - p.b * x(7) - x(9),
+                x(6) + p.a * x(7),
+                x(6) - p.b * x(7),
+            ];
+            for i in 0..9 {
+                out[i] = (v[i] * inv[i]) as f32;
+            }
+        }
+        ObservationPreset::Full => {
+            for i in 0..10 {
+                out[i] = (x(i) * inv[i]) as f32;
+            }
+            out[10] = (t.qf[l] * inv[10]) as f32;
+            out[11] = (t.qr[l] * inv[11]) as f32;
+        }
+    }
+}
+
+fn diverged(t: &Tile, l: usize) -> bool {
+    let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
+    x.iter().any(|v| !v.is_finite())
+        || [x[0], x[1], x[3], x[4]].iter().any(|z| z.abs() > DIVERGENCE_LIMIT)
+        || !t.qf[l].is_finite()
+}
+
+/// Everything one chunk of cars needs for a step.
+struct ChunkOut<'a> {
+    actions: &'a [f32],
+    obs: &'a mut [f32],
+    rewards: &'a mut [f32],
+    terminated: &'a mut [u8],
+    truncated: &'a mut [u8],
+}
+
+impl BatchEnv {
+    fn step_chunk(tiles: &mut [Tile], out: ChunkOut<'_>, d: &Derived, cfg: &Config, od: usize, pos: usize) {
+        let k = &d.kernel;
+        let mode = cfg.control.mode;
+        let cars = out.rewards.len();
+        for (ti, t) in tiles.iter_mut().enumerate() {
+            let base = ti * LANES;
+            let real = cars.saturating_sub(base).min(LANES);
+            // inputs from actions
+            for l in 0..LANES {
+                let (af, ar) = if l < real {
+                    let a = &out.actions[(base + l) * 2..(base + l) * 2 + 2];
+                    ((a[0] as f64).clamp(-1.0, 1.0), (a[1] as f64).clamp(-1.0, 1.0))
+                } else {
+                    (0.0, 0.0)
+                };
+                t.live[l] = if l < real && !t.pending[l] { 1.0 } else { 0.0 };
+                match mode {
+                    ControlMode::Active => {
+                        t.u_f[l] = af * cfg.control.max_force;
+                        t.u_r[l] = ar * cfg.control.max_force;
+                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) = (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
+                        t.ang_f[l] = d.passive_angle;
+                        t.ang_r[l] = d.passive_angle;
+                    }
+                    ControlMode::Passive => {
+                        t.u_f[l] = 0.0;
+                        t.u_r[l] = 0.0;
+                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) = (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
+                        t.ang_f[l] = d.passive_angle;
+                        t.ang_r[l] = d.passive_angle;
+                    }
+                    ControlMode::SemiActive => {
+                        let (cf, cr) = (d.semi.average(af), d.semi.average(ar));
+                        t.u_f[l] = 0.0;
+                        t.u_r[l] = 0.0;
+                        t.cef[l] = cf * d.semi.ext_ratio;
+                        t.ccf[l] = cf * d.semi.comp_ratio;
+                        t.cer[l] = cr * d.semi.ext_ratio;
+                        t.ccr[l] = cr * d.semi.comp_ratio;
+                        t.ang_f[l] = stepper_angle_deg(cf);
+                        t.ang_r[l] = stepper_angle_deg(cr);
+                    }
+                }
+            }
+            let mut cost = Z;
+            advance_tile(t, k, pos, &mut cost);
+            let end_pos = (pos + k.substeps) % k.hist_len;
+            for l in 0..real {
+                let car = base + l;
+                if t.pending[l] {
+                    // NEXT_STEP autoreset: this call starts the new episode
+                    reset_lane(t, l, k, end_pos);
+                    out.rewards[car] = 0.0;
+                    out.terminated[car] = 0;
+                    out.truncated[car] = 0;
+                } else {
+                    out.rewards[car] = (-cost[l]) as f32;
+                    let term = diverged(t, l);
+                    let trunc = !term && t.steps[l] >= k.episode_phys;
+                    out.terminated[car] = term as u8;
+                    out.truncated[car] = trunc as u8;
+                    t.pending[l] = term || trunc;
+                }
+                write_obs(t, l, cfg.observation, k, &d.inv_scales, &mut out.obs[car * od..(car + 1) * od]);
+            }
+        }
+    }
+}
+
+impl VecEnv for BatchEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
+        let n = self.num_cars();
+        let od = self.spec.obs_dim;
+        if obs.len() != n * od {
+            return Err(EnvError::WrongLength { what: "obs", expected: n * od, got: obs.len() });
+        }
+        self.pos = 0;
+        let k = self.d.kernel;
+        for (ti, t) in self.tiles.iter_mut().enumerate() {
+            for l in 0..LANES {
+                let car = ti * LANES + l;
+                t.rng[l] = rng::stream_state(seed, car as u64);
+                reset_lane(t, l, &k, 0);
+                t.clear_metrics(l);
+                if car < n {
+                    write_obs(t, l, self.config.observation, &k, &self.d.inv_scales, &mut obs[car * od..(car + 1) * od]);
+                }
+            }
+        }
+        self.is_reset = true;
+        Ok(())
+    }
+
+    fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
+        check_step_buffers(&self.spec, actions, &out)?;
+        check_actions_finite(actions, self.spec.act_dim)?;
+        if !self.is_reset {
+            return Err(EnvError::NotReset);
+        }
+        let od = self.spec.obs_dim;
+        let (d, cfg, pos) = (&self.d, &self.config, self.pos);
+        let n = self.spec.num_envs;
+        if n <= CHUNK_CARS {
+            let chunk = ChunkOut {
+                actions,
+                obs: out.obs,
+                rewards: out.rewards,
+                terminated: out.terminated,
+                truncated: out.truncated,
+            };
+            Self::step_chunk(&mut self.tiles, chunk, d, cfg, od, pos);
+        } else {
+            self.tiles
+                .par_chunks_mut(TILES_PER_CHUNK)
+                .zip(actions.par_chunks(CHUNK_CARS * 2))
+                .zip(out.obs.par_chunks_mut(CHUNK_CARS * od))
+                .zip(out.rewards.par_chunks_mut(CHUNK_CARS))
+                .zip(out.terminated.par_chunks_mut(CHUNK_CARS))
+                .zip(out.truncated.par_chunks_mut(CHUNK_CARS))
+                .for_each(|(((((tiles, actions), obs), rewards), terminated), truncated)| {
+                    let chunk = ChunkOut { actions, obs, rewards, terminated, truncated };
+                    Self::step_chunk(tiles, chunk, d, cfg, od, pos);
+                });
+        }
+        self.pos = (self.pos + self.d.kernel.substeps) % self.d.kernel.hist_len;
+        Ok(())
+    }
+
+    fn metrics(&mut self) -> Result<Metrics, EnvError> {
+        let n = self.num_cars();
+        let names: Vec<String> = METRIC_NAMES.iter().map(|s| s.to_string()).collect();
+        let mut values = Vec::with_capacity(n * names.len());
+        for car in 0..n {
+            let (t, l) = (&self.tiles[car / LANES], car % LANES);
+            let s = t.samples[l];
+            let inv = if s > 0.0 { 1.0 / s } else { f64::NAN };
+            let rms = |i: usize| {
+                let m = t.sum[i][l] * inv;
+                (t.sumsq[i][l] * inv - m * m).max(0.0).sqrt()
+            };
+            let row = [
+                rms(0),
+                rms(1),
+                rms(2),
+                rms(3),
+                rms(4),
+                rms(5),
+                rms(6),
+                (t.aw_sq[l] * inv).sqrt(),
+                t.liftoff[l] * inv,
+                t.j_sum[l] * inv,
+                t.peak[l],
+                (t.fsq_f[l] * inv).sqrt(),
+                (t.fsq_r[l] * inv).sqrt(),
+                t.sum[3][l] * inv,
+                t.sum[4][l] * inv,
+                t.ang_sum_f[l] * inv,
+                t.ang_sum_r[l] * inv,
+                s,
+            ];
+            values.extend_from_slice(&row);
+        }
+        Ok(Metrics { names, num_envs: n, values })
+    }
+}

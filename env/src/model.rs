@@ -1,0 +1,304 @@
+//! The equations of motion (paper Eqs. 3–7 with MODEL.md §2's signs) as a pure function.
+//!
+//! Mechanical state (10): `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur]`; the road
+//! `q_f, q_r` is an input. Displacements are from static equilibrium, up positive, θ nose-up.
+
+use crate::params::{Config, VehicleParams};
+
+/// Index of each mechanical state.
+pub mod ix {
+    /// Passenger displacement z_p, m.
+    pub const ZP: usize = 0;
+    /// Body displacement at the CG z_b, m.
+    pub const ZB: usize = 1;
+    /// Pitch θ (nose-up), rad.
+    pub const TH: usize = 2;
+    /// Front unsprung displacement z_uf, m.
+    pub const ZUF: usize = 3;
+    /// Rear unsprung displacement z_ur, m.
+    pub const ZUR: usize = 4;
+    /// Velocities follow in the same order.
+    pub const VP: usize = 5;
+    /// ż_b
+    pub const VB: usize = 6;
+    /// θ̇
+    pub const W: usize = 7;
+    /// ż_uf
+    pub const VUF: usize = 8;
+    /// ż_ur
+    pub const VUR: usize = 9;
+}
+
+/// Names of the 12 states `[mechanical 10, q_f, q_r]` with units.
+pub const STATE_NAMES: [&str; 12] =
+    ["z_p", "z_b", "theta", "z_uf", "z_ur", "zdot_p", "zdot_b", "thetadot", "zdot_uf", "zdot_ur", "q_f", "q_r"];
+
+/// Precomputed coefficients of the plant (inverse masses etc.), copied into the hot loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plant {
+    /// CG to front axle a, m.
+    pub a: f64,
+    /// CG to rear axle b, m.
+    pub b: f64,
+    /// Seat ahead of CG e, m.
+    pub e: f64,
+    /// Seat stiffness, N/m.
+    pub kp: f64,
+    /// Seat damping, N s/m.
+    pub cp: f64,
+    /// Front spring, N/m.
+    pub kf: f64,
+    /// Rear spring, N/m.
+    pub kr: f64,
+    /// Front tyre, N/m.
+    pub ktf: f64,
+    /// Rear tyre, N/m.
+    pub ktr: f64,
+    /// 1/m_p
+    pub inv_mp: f64,
+    /// 1/m_b
+    pub inv_mb: f64,
+    /// 1/I
+    pub inv_i: f64,
+    /// 1/m_uf
+    pub inv_muf: f64,
+    /// 1/m_ur
+    pub inv_mur: f64,
+}
+
+impl Plant {
+    /// From vehicle parameters.
+    pub fn new(v: &VehicleParams) -> Self {
+        Self {
+            a: v.cg_to_front_axle,
+            b: v.cg_to_rear_axle,
+            e: v.seat_offset,
+            kp: v.seat_stiffness,
+            cp: v.seat_damping,
+            kf: v.front_spring,
+            kr: v.rear_spring,
+            ktf: v.front_tyre_stiffness,
+            ktr: v.rear_tyre_stiffness,
+            inv_mp: 1.0 / v.seat_mass,
+            inv_mb: 1.0 / v.body_mass,
+            inv_i: 1.0 / v.pitch_inertia,
+            inv_muf: 1.0 / v.front_unsprung_mass,
+            inv_mur: 1.0 / v.rear_unsprung_mass,
+        }
+    }
+
+    /// From a whole config.
+    pub fn from_config(c: &Config) -> Self {
+        Self::new(&c.vehicle)
+    }
+}
+
+/// Strut inputs held over a step: control forces and damper coefficients per axle.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct StrutInput {
+    /// Front control force u_f, N (positive pushes body up, wheel down).
+    pub u_f: f64,
+    /// Rear control force u_r, N.
+    pub u_r: f64,
+    /// Front damper coefficient in extension (V > 0), N s/m.
+    pub c_ext_f: f64,
+    /// Front damper coefficient in compression (V < 0), N s/m.
+    pub c_comp_f: f64,
+    /// Rear damper coefficient in extension, N s/m.
+    pub c_ext_r: f64,
+    /// Rear damper coefficient in compression, N s/m.
+    pub c_comp_r: f64,
+}
+
+/// Forces of one evaluation (for metrics and tests).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Forces {
+    /// Seat force f_s, N.
+    pub f_s: f64,
+    /// Front strut force f_f (spring + damper − u), N.
+    pub f_f: f64,
+    /// Rear strut force f_r, N.
+    pub f_r: f64,
+    /// Front damper force, N.
+    pub damp_f: f64,
+    /// Rear damper force, N.
+    pub damp_r: f64,
+    /// Front dynamic tyre force k_tf (z_uf − q_f), N.
+    pub f_tf: f64,
+    /// Rear dynamic tyre force, N.
+    pub f_tr: f64,
+}
+
+/// Piecewise-linear damper force of Eq. 1: `c_ext·V` for V > 0, `c_comp·V` otherwise.
+#[inline(always)]
+pub fn damper_force(v: f64, c_ext: f64, c_comp: f64) -> f64 {
+    let c = if v > 0.0 { c_ext } else { c_comp };
+    c * v
+}
+
+/// Time derivative of the 10 mechanical states (MODEL.md §2) at road `(q_f, q_r)`.
+///
+/// Returns `(ẋ, forces)`. Written with plain scalar arithmetic so that the batched kernel, which
+/// inlines the same code, computes bit-identical results.
+#[inline(always)]
+pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plant) -> ([f64; 10], Forces) {
+    let [zp, zb, th, zuf, zur, vp, vb, w, vuf, vur] = *x;
+    let f_s = p.kp * (zp - (zb + p.e * th)) + p.cp * (vp - (vb + p.e * w));
+    let d_f = zb + p.a * th - zuf;
+    let d_r = zb - p.b * th - zur;
+    let v_f = vb + p.a * w - vuf;
+    let v_r = vb - p.b * w - vur;
+    let damp_f = damper_force(v_f, inp.c_ext_f, inp.c_comp_f);
+    let damp_r = damper_force(v_r, inp.c_ext_r, inp.c_comp_r);
+    let f_f = p.kf * d_f + damp_f - inp.u_f;
+    let f_r = p.kr * d_r + damp_r - inp.u_r;
+    let f_tf = p.ktf * (zuf - q_f);
+    let f_tr = p.ktr * (zur - q_r);
+    let acc_p = -f_s * p.inv_mp;
+    let acc_b = (f_s - f_f - f_r) * p.inv_mb;
+    let acc_th = (p.e * f_s - p.a * f_f + p.b * f_r) * p.inv_i;
+    let acc_uf = (f_f - f_tf) * p.inv_muf;
+    let acc_ur = (f_r - f_tr) * p.inv_mur;
+    (
+        [vp, vb, w, vuf, vur, acc_p, acc_b, acc_th, acc_uf, acc_ur],
+        Forces { f_s, f_f, f_r, damp_f, damp_r, f_tf, f_tr },
+    )
+}
+
+/// One RK4 step of length `h` with the road moving linearly from `q0` to `q1` over the step.
+pub fn rk4_step(x: &mut [f64; 10], q0: (f64, f64), q1: (f64, f64), h: f64, inp: &StrutInput, p: &Plant) {
+    let qm = (0.5 * (q0.0 + q1.0), 0.5 * (q0.1 + q1.1));
+    let add = |x: &[f64; 10], k: &[f64; 10], s: f64| -> [f64; 10] { std::array::from_fn(|i| x[i] + s * k[i]) };
+    let (k1, _) = derivatives(x, q0.0, q0.1, inp, p);
+    let (k2, _) = derivatives(&add(x, &k1, 0.5 * h), qm.0, qm.1, inp, p);
+    let (k3, _) = derivatives(&add(x, &k2, 0.5 * h), qm.0, qm.1, inp, p);
+    let (k4, _) = derivatives(&add(x, &k3, h), q1.0, q1.1, inp, p);
+    let h6 = h / 6.0;
+    for i in 0..10 {
+        x[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+}
+
+/// Static equilibrium on the road `(q_f, q_r)`: the solution of `K x = F_q q` for the five
+/// displacements, in closed form. With no damper force at rest, the seat, struts and tyres carry
+/// no dynamic force, so each tyre sits on its road, the struts are undeflected and the seat rides
+/// the body: `z_u = q`, `z_b + aθ = q_f`, `z_b − bθ = q_r`, `z_p = z_b + eθ`.
+pub fn static_equilibrium(q_f: f64, q_r: f64, p: &Plant) -> [f64; 10] {
+    let l = p.a + p.b;
+    let th = (q_f - q_r) / l;
+    let zb = (p.b * q_f + p.a * q_r) / l;
+    [zb + p.e * th, zb, th, q_f, q_r, 0.0, 0.0, 0.0, 0.0, 0.0]
+}
+
+/// Total mechanical energy (kinetic + spring + tyre potential) about equilibrium with no road, J.
+pub fn energy(x: &[f64; 10], v: &VehicleParams) -> f64 {
+    let p = Plant::new(v);
+    let [zp, zb, th, zuf, zur, vp, vb, w, vuf, vur] = *x;
+    let ke = 0.5
+        * (v.seat_mass * vp * vp
+            + v.body_mass * vb * vb
+            + v.pitch_inertia * w * w
+            + v.front_unsprung_mass * vuf * vuf
+            + v.rear_unsprung_mass * vur * vur);
+    let ds = zp - (zb + p.e * th);
+    let df = zb + p.a * th - zuf;
+    let dr = zb - p.b * th - zur;
+    let pe = 0.5 * (p.kp * ds * ds + p.kf * df * df + p.kr * dr * dr + p.ktf * zuf * zuf + p.ktr * zur * zur);
+    ke + pe
+}
+
+/// Static (gravity) tyre loads `(front, rear)` in N: the weight each tyre carries at rest.
+pub fn static_tyre_loads(v: &VehicleParams) -> (f64, f64) {
+    const G: f64 = 9.80665;
+    let l = v.wheelbase();
+    let front = G * (v.body_mass * v.cg_to_rear_axle + v.seat_mass * (v.cg_to_rear_axle + v.seat_offset)) / l
+        + G * v.front_unsprung_mass;
+    let rear = G * (v.body_mass * v.cg_to_front_axle + v.seat_mass * (v.cg_to_front_axle - v.seat_offset)) / l
+        + G * v.rear_unsprung_mass;
+    (front, rear)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn passive_input(c: f64) -> StrutInput {
+        StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: c, c_comp_f: c, c_ext_r: c, c_comp_r: c }
+    }
+
+    #[test]
+    fn equilibrium_is_at_rest() {
+        let p = Plant::new(&VehicleParams::default());
+        let x = static_equilibrium(0.013, -0.007, &p);
+        let (dx, f) = derivatives(&x, 0.013, -0.007, &passive_input(1768.0), &p);
+        for d in dx {
+            assert!(d.abs() < 1e-12, "{dx:?}");
+        }
+        assert!(f.f_tf.abs() < 1e-12 && f.f_f.abs() < 1e-12);
+    }
+
+    #[test]
+    fn signs_follow_model_md() {
+        let p = Plant::new(&VehicleParams::default());
+        // Lift the body: springs pull it down, wheels up.
+        let mut x = [0.0; 10];
+        x[ix::ZB] = 0.01;
+        x[ix::ZP] = 0.01;
+        let (dx, _) = derivatives(&x, 0.0, 0.0, &passive_input(0.0), &p);
+        assert!(dx[ix::VB] < 0.0 && dx[ix::VUF] > 0.0 && dx[ix::VUR] > 0.0);
+        // Nose up: front spring extended pulls the nose down (negative pitch acceleration).
+        let mut x = [0.0; 10];
+        x[ix::TH] = 0.01;
+        x[ix::ZP] = p.e * 0.01;
+        let (dx, _) = derivatives(&x, 0.0, 0.0, &passive_input(0.0), &p);
+        assert!(dx[ix::W] < 0.0);
+        // A positive control force pushes the body up and the wheel down.
+        let inp = StrutInput { u_f: 100.0, ..passive_input(0.0) };
+        let (dx, _) = derivatives(&[0.0; 10], 0.0, 0.0, &inp, &p);
+        assert!(dx[ix::VB] > 0.0 && dx[ix::W] > 0.0 && dx[ix::VUF] < 0.0);
+        // Damper: rebound stronger than compression.
+        assert_eq!(damper_force(0.1, 2502.0, 1034.0), 250.20000000000002);
+        assert_eq!(damper_force(-0.1, 2502.0, 1034.0), -103.4);
+    }
+
+    #[test]
+    fn static_loads_sum_to_weight() {
+        let v = VehicleParams::default();
+        let (f, r) = static_tyre_loads(&v);
+        let w = 9.80665 * (v.body_mass + v.seat_mass + v.front_unsprung_mass + v.rear_unsprung_mass);
+        assert!((f + r - w).abs() < 1e-9);
+    }
+
+    #[test]
+    fn free_oscillation_loses_energy_monotonically() {
+        let v = VehicleParams::default();
+        let p = Plant::new(&v);
+        let mut x = [0.0; 10];
+        x[ix::ZB] = 0.05;
+        x[ix::TH] = 0.02;
+        x[ix::VUF] = 0.3;
+        let inp = StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: 2502.0, c_comp_f: 1034.0, c_ext_r: 2502.0, c_comp_r: 1034.0 };
+        let mut e = energy(&x, &v);
+        let e0 = e;
+        for _ in 0..5000 {
+            rk4_step(&mut x, (0.0, 0.0), (0.0, 0.0), 1e-3, &inp, &p);
+            let e1 = energy(&x, &v);
+            // RK4's own energy error at 1 ms is ~1e-12 relative per step; damping removes far more.
+            assert!(e1 <= e * (1.0 + 1e-12), "energy rose from {e} to {e1}");
+            e = e1;
+        }
+        assert!(e < 1e-3 * e0, "5 s of damping left {e} of {e0}");
+        // Undamped (no dampers, no seat damping): energy is conserved to RK4 accuracy.
+        let mut v2 = v.clone();
+        v2.seat_damping = 0.0;
+        let p2 = Plant::new(&v2);
+        let mut x = [0.0; 10];
+        x[ix::ZB] = 0.05;
+        let e0 = energy(&x, &v2);
+        for _ in 0..5000 {
+            rk4_step(&mut x, (0.0, 0.0), (0.0, 0.0), 1e-3, &passive_input(0.0), &p2);
+        }
+        // RK4 energy drift ∝ (ω h)^5 per step: 5000 steps at ω h ≈ 0.07 stays below 1e-4.
+        assert!((energy(&x, &v2) - e0).abs() < 1e-4 * e0);
+    }
+}

@@ -1,0 +1,731 @@
+//! Every number of the model, with its unit and source (MODEL.md §3), loadable from TOML.
+//!
+//! A config file has the sections `[vehicle]`, `[damper]`, `[road]`, `[sim]`, `[control]` and
+//! `[cost]`, plus the top-level key `observation`. Every key is optional (its default is MODEL.md's)
+//! and unknown keys are errors. `--set section.key=value` overrides take TOML values
+//! (`road.class="D"`, `road.class=D`, `cost.weights=[0.5,0.1,0.2,0.1,0.1]`).
+//!
+//! ```toml
+//! observation = "sensors"
+//! [road]
+//! class = "D"
+//! speed = 30.0
+//! rear = "delayed"
+//! [control]
+//! mode = "active"
+//! max_force = 2000.0
+//! ```
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// A configuration error; the message names the key, the value and the allowed range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A value outside its allowed range.
+    #[error("{key} = {value} is out of range: {allowed}")]
+    OutOfRange {
+        /// `section.key`.
+        key: String,
+        /// The offending value, printed.
+        value: String,
+        /// The allowed range, in words.
+        allowed: String,
+    },
+    /// Malformed TOML, an unknown key or a value of the wrong type.
+    #[error("{0}")]
+    Parse(String),
+    /// A `--set` override that is not `section.key=value`.
+    #[error("--set {0:?}: expected section.key=value (a TOML value, e.g. road.class=\"D\" or cost.weights=[0.2,0.2,0.2,0.2,0.2])")]
+    BadOverride(String),
+    /// The config file could not be read.
+    #[error("cannot read config file {path}: {reason}")]
+    Io {
+        /// The path given.
+        path: String,
+        /// The OS error.
+        reason: String,
+    },
+}
+
+/// Vehicle masses, stiffnesses and geometry (MODEL.md §3; Sun, Gao & Kaynak 2011 half car).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleParams {
+    /// Sprung (body) mass m_b, kg. Heavier bodies ride softer but sag more.
+    pub body_mass: f64,
+    /// Body pitch inertia I about the CG, kg·m².
+    pub pitch_inertia: f64,
+    /// Front unsprung (axle + tyre) mass m_uf, kg.
+    pub front_unsprung_mass: f64,
+    /// Rear unsprung mass m_ur, kg.
+    pub rear_unsprung_mass: f64,
+    /// Front suspension spring k_f, N/m.
+    pub front_spring: f64,
+    /// Rear suspension spring k_r, N/m.
+    pub rear_spring: f64,
+    /// Front tyre vertical stiffness k_tf, N/m.
+    pub front_tyre_stiffness: f64,
+    /// Rear tyre vertical stiffness k_tr, N/m.
+    pub rear_tyre_stiffness: f64,
+    /// Distance a from the CG to the front axle, m.
+    pub cg_to_front_axle: f64,
+    /// Distance b from the CG to the rear axle, m.
+    pub cg_to_rear_axle: f64,
+    /// Seat + passenger mass m_p, kg (assumption: 75 kg).
+    pub seat_mass: f64,
+    /// Seat stiffness k_p, N/m (default m_p (2π·3 Hz)²: a 3 Hz seat).
+    pub seat_stiffness: f64,
+    /// Seat damping c_p, N·s/m (default damping ratio 0.25).
+    pub seat_damping: f64,
+    /// Distance e of the seat ahead of the CG, m (negative = behind).
+    pub seat_offset: f64,
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        let seat_mass = 75.0;
+        let seat_stiffness = seat_mass * (2.0 * std::f64::consts::PI * 3.0_f64).powi(2);
+        let seat_damping = 2.0 * 0.25 * (seat_stiffness * seat_mass).sqrt();
+        Self {
+            body_mass: 690.0,
+            pitch_inertia: 1222.0,
+            front_unsprung_mass: 40.0,
+            rear_unsprung_mass: 45.0,
+            front_spring: 18_000.0,
+            rear_spring: 22_000.0,
+            front_tyre_stiffness: 200_000.0,
+            rear_tyre_stiffness: 200_000.0,
+            cg_to_front_axle: 1.3,
+            cg_to_rear_axle: 1.5,
+            seat_mass,
+            seat_stiffness,
+            seat_damping,
+            seat_offset: 0.4,
+        }
+    }
+}
+
+impl VehicleParams {
+    /// Wheelbase L = a + b, m.
+    pub fn wheelbase(&self) -> f64 {
+        self.cg_to_front_axle + self.cg_to_rear_axle
+    }
+}
+
+/// Damper characteristic (paper Eq. 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DamperModel {
+    /// Eq. 1: `extension` coefficient when V > 0, `compression` when V < 0.
+    Asymmetric,
+    /// One coefficient, the mean of `extension` and `compression` (the linearised model).
+    Linear,
+}
+
+/// The shock absorber.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DamperParams {
+    /// `asymmetric` (Eq. 1, default) or `linear`.
+    pub model: DamperModel,
+    /// Rebound (extension, V > 0) coefficient, N·s/m (Eq. 1: 2502).
+    pub extension: f64,
+    /// Compression (V < 0) coefficient, N·s/m (Eq. 1: 1034).
+    pub compression: f64,
+}
+
+impl Default for DamperParams {
+    fn default() -> Self {
+        Self { model: DamperModel::Asymmetric, extension: 2502.0, compression: 1034.0 }
+    }
+}
+
+impl DamperParams {
+    /// Mean coefficient (extension + compression) / 2, N·s/m: 1768 for Eq. 1.
+    pub fn mean(&self) -> f64 {
+        0.5 * (self.extension + self.compression)
+    }
+    /// `(extension, compression)` coefficients actually used by the model.
+    pub fn coefficients(&self) -> (f64, f64) {
+        match self.model {
+            DamperModel::Asymmetric => (self.extension, self.compression),
+            DamperModel::Linear => (self.mean(), self.mean()),
+        }
+    }
+}
+
+/// ISO 8608 road class A–H.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RoadClass {
+    /// 16·10⁻⁶ m³
+    A,
+    /// 64·10⁻⁶ m³
+    B,
+    /// 256·10⁻⁶ m³ (the paper's road)
+    C,
+    /// 1024·10⁻⁶ m³
+    D,
+    /// 4096·10⁻⁶ m³
+    E,
+    /// 16384·10⁻⁶ m³
+    F,
+    /// 65536·10⁻⁶ m³
+    G,
+    /// 262144·10⁻⁶ m³
+    H,
+}
+
+impl RoadClass {
+    /// All classes, A to H.
+    pub const ALL: [RoadClass; 8] = [
+        RoadClass::A,
+        RoadClass::B,
+        RoadClass::C,
+        RoadClass::D,
+        RoadClass::E,
+        RoadClass::F,
+        RoadClass::G,
+        RoadClass::H,
+    ];
+    /// Geometric mean roughness G_q(n0) of the class, m³.
+    pub fn roughness(self) -> f64 {
+        16e-6 * 4f64.powi(self as i32)
+    }
+    /// Parses "A".."H" (case-insensitive).
+    pub fn parse(s: &str) -> Option<Self> {
+        let s = s.trim();
+        if s.len() != 1 {
+            return None;
+        }
+        let c = s.chars().next()?.to_ascii_uppercase();
+        Self::ALL.iter().copied().find(|k| format!("{k:?}").starts_with(c))
+    }
+}
+
+impl fmt::Display for RoadClass {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{self:?}")
+    }
+}
+
+/// How the rear wheel's road relates to the front wheel's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RearRoad {
+    /// An independent random road (the paper's W = [w1 w2]).
+    Independent,
+    /// The front road L/V seconds later (one track, what a real car feels).
+    Delayed,
+}
+
+/// Road input (MODEL.md §4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoadParams {
+    /// ISO 8608 class "A".."H"; ignored when `roughness` is set. Default "C".
+    pub class: Option<RoadClass>,
+    /// G_q(n0) in m³, overriding `class`.
+    pub roughness: Option<f64>,
+    /// Vehicle speed V, m/s.
+    pub speed: f64,
+    /// `independent` (default) or `delayed` rear road.
+    pub rear: RearRoad,
+    /// Reference spatial frequency n0, 1/m (ISO 8608: 0.1).
+    pub n0: f64,
+    /// Lowest spatial frequency n00, 1/m (the filter's corner is f0 = n00·V).
+    pub n00: f64,
+}
+
+impl Default for RoadParams {
+    fn default() -> Self {
+        Self { class: None, roughness: None, speed: 20.0, rear: RearRoad::Independent, n0: 0.1, n00: 0.011 }
+    }
+}
+
+impl RoadParams {
+    /// Effective G_q(n0), m³.
+    pub fn gq(&self) -> f64 {
+        self.roughness.unwrap_or_else(|| self.class.unwrap_or(RoadClass::C).roughness())
+    }
+    /// Filter corner frequency f0 = n00·V, Hz.
+    pub fn f0(&self) -> f64 {
+        self.n00 * self.speed
+    }
+    /// Stationary road variance σ² = π G_q n0² V / (2 f0), m².
+    pub fn variance(&self) -> f64 {
+        std::f64::consts::PI * self.gq() * self.n0 * self.n0 * self.speed / (2.0 * self.f0())
+    }
+    /// One-sided temporal PSD of the filtered road at frequency f (Hz), m²/Hz:
+    /// `G_q n0² V / (f² + f0²)`.
+    pub fn psd(&self, f: f64) -> f64 {
+        self.gq() * self.n0 * self.n0 * self.speed / (f * f + self.f0() * self.f0())
+    }
+    /// ISO 8608 one-sided temporal PSD `G_q(n0) (n/n0)^-2 / V` at f = n V, m²/Hz.
+    pub fn iso_psd(&self, f: f64) -> f64 {
+        let n = f / self.speed;
+        self.gq() * (n / self.n0).powi(-2) / self.speed
+    }
+}
+
+/// Integration and episode timing (MODEL.md §5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimParams {
+    /// Physics step Δt, s (RK4; 1 ms resolves the 10–12 Hz wheel hop comfortably).
+    pub dt: f64,
+    /// Physics steps per control period (the action is held over them).
+    pub substeps: u32,
+    /// Episode length, s (truncation).
+    pub duration: f64,
+    /// Time at the start of each episode excluded from the metrics, s.
+    pub warmup: f64,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0 }
+    }
+}
+
+impl SimParams {
+    /// Control period Δt·substeps, s.
+    pub fn control_dt(&self) -> f64 {
+        self.dt * self.substeps as f64
+    }
+    /// Control steps per episode.
+    pub fn episode_steps(&self) -> u64 {
+        (self.duration / self.control_dt()).round().max(1.0) as u64
+    }
+    /// Physics steps excluded from the metrics at the start of each episode.
+    pub fn warmup_steps(&self) -> u64 {
+        (self.warmup / self.dt).round() as u64
+    }
+}
+
+/// What the action does (MODEL.md §7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlMode {
+    /// Actions are ignored: the passive car.
+    Passive,
+    /// `u_i = a_i · max_force` added to the passive strut.
+    Active,
+    /// The adjustable damper's average coefficient in [c_min, c_max] is commanded.
+    SemiActive,
+}
+
+/// Actuator settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlParams {
+    /// `active` (default), `semi_active` or `passive`.
+    pub mode: ControlMode,
+    /// Active actuator limit F_max, N (action ±1).
+    pub max_force: f64,
+    /// Semi-active lowest average damping c_min, N·s/m (action −1; Eq. 2's monotone branch: 1058).
+    pub min_damping: f64,
+    /// Semi-active highest average damping c_max, N·s/m (action +1; Eq. 2's monotone branch: 1937).
+    pub max_damping: f64,
+}
+
+impl Default for ControlParams {
+    fn default() -> Self {
+        Self { mode: ControlMode::Active, max_force: 1500.0, min_damping: 1058.0, max_damping: 1937.0 }
+    }
+}
+
+/// Cost weights ρ1..ρ5 of paper Eq. 8 (MODEL.md §6).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CostParams {
+    /// ρ for body acceleration, pitch acceleration, passenger acceleration, suspension travel and
+    /// dynamic tyre load; each channel is normalised by its passive mean square.
+    pub weights: [f64; 5],
+}
+
+impl Default for CostParams {
+    fn default() -> Self {
+        Self { weights: [0.2; 5] }
+    }
+}
+
+/// Which observations a car reports (each channel scaled by its passive RMS).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObservationPreset {
+    /// Body acceleration only (the paper's network input).
+    Paper,
+    /// Body, pitch, passenger acceleration; front/rear deflection and its rate; front/rear body
+    /// corner vertical velocity (9 channels).
+    Sensors,
+    /// The 12 states.
+    Full,
+}
+
+/// The whole configuration of an environment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Observation preset: `paper`, `sensors` (default) or `full`.
+    pub observation: ObservationPreset,
+    /// Vehicle.
+    pub vehicle: VehicleParams,
+    /// Damper.
+    pub damper: DamperParams,
+    /// Road.
+    pub road: RoadParams,
+    /// Integration and episode timing.
+    pub sim: SimParams,
+    /// Control mode and actuator.
+    pub control: ControlParams,
+    /// Cost weights.
+    pub cost: CostParams,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            observation: ObservationPreset::Sensors,
+            vehicle: VehicleParams::default(),
+            damper: DamperParams::default(),
+            road: RoadParams::default(),
+            sim: SimParams::default(),
+            control: ControlParams::default(),
+            cost: CostParams::default(),
+        }
+    }
+}
+
+/// Named presets.
+impl Config {
+    /// MODEL.md §3 defaults: nonlinear damper, class C at 20 m/s, independent roads, active mode.
+    pub fn paper() -> Self {
+        Self::default()
+    }
+    /// The linearised passive car of MODEL.md §9's first row (C = 1768 N·s/m, independent roads).
+    pub fn linear_passive() -> Self {
+        let mut c = Self::default();
+        c.damper.model = DamperModel::Linear;
+        c.control.mode = ControlMode::Passive;
+        c
+    }
+    /// One track: the rear wheel meets the front wheel's road L/V later.
+    pub fn delayed_road() -> Self {
+        let mut c = Self::default();
+        c.road.rear = RearRoad::Delayed;
+        c
+    }
+    /// Looks a preset up by name (`paper`, `default`, `linear_passive`, `delayed_road`).
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "paper" | "default" => Some(Self::paper()),
+            "linear_passive" => Some(Self::linear_passive()),
+            "delayed_road" => Some(Self::delayed_road()),
+            _ => None,
+        }
+    }
+}
+
+fn de_err(e: impl fmt::Display) -> ConfigError {
+    ConfigError::Parse(e.to_string().trim().replace('\n', " "))
+}
+
+/// Accepts `class = "C"` in any case (and rejects anything but A..H with the allowed set).
+fn normalise_table(t: &mut toml::Table) -> Result<(), ConfigError> {
+    if let Some(toml::Value::Table(road)) = t.get_mut("road") {
+        if let Some(v) = road.get_mut("class") {
+            let s = match &*v {
+                toml::Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            let class = RoadClass::parse(&s).ok_or_else(|| ConfigError::OutOfRange {
+                key: "road.class".into(),
+                value: format!("{s:?}"),
+                allowed: "one of the ISO 8608 classes \"A\"..\"H\"".into(),
+            })?;
+            *v = toml::Value::String(class.to_string());
+        }
+    }
+    Ok(())
+}
+
+/// Parses a `section.key=value` override into (path, TOML value). A value that is not valid TOML
+/// is taken as a bare string (`road.class=D`).
+pub fn parse_override(s: &str) -> Result<(Vec<String>, toml::Value), ConfigError> {
+    let (k, v) = s.split_once('=').ok_or_else(|| ConfigError::BadOverride(s.into()))?;
+    let path: Vec<String> = k.trim().split('.').map(|p| p.trim().to_string()).collect();
+    if path.iter().any(|p| p.is_empty()) || path.len() > 2 {
+        return Err(ConfigError::BadOverride(s.into()));
+    }
+    let v = v.trim();
+    let doc = format!("x = {v}");
+    let value = match doc.parse::<toml::Table>() {
+        Ok(mut t) => t.remove("x").ok_or_else(|| ConfigError::BadOverride(s.into()))?,
+        Err(_) => toml::Value::String(v.to_string()),
+    };
+    Ok((path, value))
+}
+
+/// Applies overrides to a TOML table.
+fn apply_overrides(t: &mut toml::Table, overrides: &[String]) -> Result<(), ConfigError> {
+    for o in overrides {
+        let (path, value) = parse_override(o)?;
+        if path.len() == 1 {
+            t.insert(path[0].clone(), value);
+        } else {
+            let sec = t
+                .entry(path[0].clone())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            match sec {
+                toml::Value::Table(s) => {
+                    s.insert(path[1].clone(), value);
+                }
+                _ => return Err(ConfigError::Parse(format!("`{}` is not a section", path[0]))),
+            }
+        }
+    }
+    Ok(())
+}
+
+impl Config {
+    /// Parses a TOML document (missing keys take their defaults) and validates it.
+    pub fn from_toml_str(s: &str) -> Result<Self, ConfigError> {
+        Self::from_toml_with_overrides(s, &[])
+    }
+
+    /// Parses a TOML document, applies `--set` style overrides, then validates.
+    pub fn from_toml_with_overrides(s: &str, overrides: &[String]) -> Result<Self, ConfigError> {
+        let mut t: toml::Table = s.parse().map_err(de_err)?;
+        apply_overrides(&mut t, overrides)?;
+        normalise_table(&mut t)?;
+        let c: Config = Config::deserialize(toml::Value::Table(t)).map_err(de_err)?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads an optional TOML file and applies overrides.
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
+        let text = match path {
+            Some(p) => std::fs::read_to_string(p).map_err(|e| ConfigError::Io {
+                path: p.display().to_string(),
+                reason: e.to_string(),
+            })?,
+            None => String::new(),
+        };
+        Self::from_toml_with_overrides(&text, overrides)
+    }
+
+    /// Parses the JSON form (the control plane's), validating it.
+    pub fn from_json_str(s: &str) -> Result<Self, ConfigError> {
+        let c: Config = serde_json::from_str(s).map_err(de_err)?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The JSON form.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("config serialises")
+    }
+
+    /// The TOML form (every key spelled out).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
+    }
+
+    /// Checks every number against its physical range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn range(key: &str, v: f64, lo: f64, hi: f64, lo_open: bool, what: &str) -> Result<(), ConfigError> {
+            let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
+            if ok {
+                Ok(())
+            } else {
+                Err(ConfigError::OutOfRange { key: key.into(), value: format!("{v}"), allowed: what.into() })
+            }
+        }
+        fn pos(key: &str, v: f64, hi: f64) -> Result<(), ConfigError> {
+            range(key, v, 0.0, hi, true, &format!("a finite number > 0 and <= {hi:e}"))
+        }
+        let v = &self.vehicle;
+        pos("vehicle.body_mass", v.body_mass, 1e6)?;
+        pos("vehicle.pitch_inertia", v.pitch_inertia, 1e7)?;
+        pos("vehicle.front_unsprung_mass", v.front_unsprung_mass, 1e5)?;
+        pos("vehicle.rear_unsprung_mass", v.rear_unsprung_mass, 1e5)?;
+        pos("vehicle.front_spring", v.front_spring, 1e8)?;
+        pos("vehicle.rear_spring", v.rear_spring, 1e8)?;
+        pos("vehicle.front_tyre_stiffness", v.front_tyre_stiffness, 1e9)?;
+        pos("vehicle.rear_tyre_stiffness", v.rear_tyre_stiffness, 1e9)?;
+        pos("vehicle.cg_to_front_axle", v.cg_to_front_axle, 20.0)?;
+        pos("vehicle.cg_to_rear_axle", v.cg_to_rear_axle, 20.0)?;
+        pos("vehicle.seat_mass", v.seat_mass, 1e4)?;
+        pos("vehicle.seat_stiffness", v.seat_stiffness, 1e8)?;
+        range("vehicle.seat_damping", v.seat_damping, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7")?;
+        range(
+            "vehicle.seat_offset",
+            v.seat_offset,
+            -v.cg_to_rear_axle,
+            v.cg_to_front_axle,
+            false,
+            &format!("between -cg_to_rear_axle and cg_to_front_axle: [-{}, {}] m", v.cg_to_rear_axle, v.cg_to_front_axle),
+        )?;
+        range("damper.extension", self.damper.extension, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
+        range("damper.compression", self.damper.compression, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
+        let r = &self.road;
+        if let Some(g) = r.roughness {
+            range("road.roughness", g, 0.0, 1.0, false, "a finite number >= 0 and <= 1 m^3 (ISO 8608 class H is 2.62e-1)")?;
+        }
+        range("road.speed", r.speed, 0.0, 100.0, true, "a finite number > 0 and <= 100 m/s")?;
+        pos("road.n0", r.n0, 10.0)?;
+        pos("road.n00", r.n00, 10.0)?;
+        let s = &self.sim;
+        range("sim.dt", s.dt, 0.0, 0.01, true, "a finite number > 0 and <= 0.01 s (RK4 needs ~20 steps per wheel-hop period)")?;
+        if s.substeps == 0 || s.substeps > 10_000 {
+            return Err(ConfigError::OutOfRange {
+                key: "sim.substeps".into(),
+                value: s.substeps.to_string(),
+                allowed: "an integer in [1, 10000]".into(),
+            });
+        }
+        range("sim.duration", s.duration, s.control_dt() * 0.5, 1e6, false, &format!("at least one control period ({} s) and at most 1e6 s", s.control_dt()))?;
+        range("sim.warmup", s.warmup, 0.0, s.duration, false, &format!("between 0 and sim.duration ({} s)", s.duration))?;
+        if s.warmup_steps() >= (s.duration / s.dt).round() as u64 {
+            return Err(ConfigError::OutOfRange {
+                key: "sim.warmup".into(),
+                value: s.warmup.to_string(),
+                allowed: format!("shorter than sim.duration ({} s) so that some samples are measured", s.duration),
+            });
+        }
+        let c = &self.control;
+        range("control.max_force", c.max_force, 0.0, 1e6, false, "a finite number >= 0 and <= 1e6 N")?;
+        range("control.min_damping", c.min_damping, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
+        range(
+            "control.max_damping",
+            c.max_damping,
+            c.min_damping,
+            1e7,
+            false,
+            &format!("a finite number >= control.min_damping ({}) and <= 1e7 N s/m", c.min_damping),
+        )?;
+        for (i, w) in self.cost.weights.iter().enumerate() {
+            range(&format!("cost.weights[{i}]"), *w, 0.0, 1e6, false, "a finite number >= 0 and <= 1e6")?;
+        }
+        if self.cost.weights.iter().sum::<f64>() <= 0.0 {
+            return Err(ConfigError::OutOfRange {
+                key: "cost.weights".into(),
+                value: format!("{:?}", self.cost.weights),
+                allowed: "at least one weight > 0".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_match_model_md() {
+        let c = Config::default();
+        assert_eq!(c.vehicle.body_mass, 690.0);
+        assert!((c.vehicle.seat_stiffness - 26_648.0).abs() < 1.0, "{}", c.vehicle.seat_stiffness);
+        assert!((c.vehicle.seat_damping - 706.9).abs() < 0.1, "{}", c.vehicle.seat_damping);
+        assert_eq!(c.damper.mean(), 1768.0);
+        assert_eq!(c.road.gq(), 256e-6);
+        assert!((c.road.f0() - 0.22).abs() < 1e-12);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn road_classes() {
+        assert_eq!(RoadClass::A.roughness(), 16e-6);
+        assert_eq!(RoadClass::H.roughness(), 262144e-6);
+        assert_eq!(RoadClass::parse("d"), Some(RoadClass::D));
+        assert_eq!(RoadClass::parse("Z"), None);
+    }
+
+    #[test]
+    fn toml_and_overrides() {
+        let c = Config::from_toml_with_overrides(
+            "[road]\nspeed = 30.0\n",
+            &["road.class=\"D\"".into(), "cost.weights=[0.5,0.1,0.2,0.1,0.1]".into(), "control.mode=semi_active".into()],
+        )
+        .unwrap();
+        assert_eq!(c.road.speed, 30.0);
+        assert_eq!(c.road.class, Some(RoadClass::D));
+        assert_eq!(c.cost.weights, [0.5, 0.1, 0.2, 0.1, 0.1]);
+        assert_eq!(c.control.mode, ControlMode::SemiActive);
+        let c = Config::from_toml_with_overrides("", &["road.class=d".into(), "observation=full".into()]).unwrap();
+        assert_eq!(c.road.class, Some(RoadClass::D));
+        assert_eq!(c.observation, ObservationPreset::Full);
+        // integers are accepted where floats are expected
+        let c = Config::from_toml_with_overrides("", &["road.speed=25".into()]).unwrap();
+        assert_eq!(c.road.speed, 25.0);
+    }
+
+    #[test]
+    fn json_round_trip() {
+        let mut c = Config::delayed_road();
+        c.road.class = Some(RoadClass::B);
+        let back = Config::from_json_str(&c.to_json()).unwrap();
+        assert_eq!(back, c);
+        // the TOML writer rounds the last digit of some floats: compare through JSON-exact values
+        c.vehicle.seat_stiffness = 26648.0;
+        let back = Config::from_toml_str(&c.to_toml()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    fn err(toml: &str, overrides: &[&str]) -> String {
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        Config::from_toml_with_overrides(toml, &o).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn every_error_names_key_value_and_range() {
+        let e = err("[vehicle]\nbody_mas = 3.0\n", &[]);
+        assert!(e.contains("body_mas") && e.contains("body_mass"), "{e}");
+        let e = err("[vehicl]\nbody_mass = 3.0\n", &[]);
+        assert!(e.contains("vehicl"), "{e}");
+        let e = err("", &["vehicle.body_mass=-1"]);
+        assert!(e.contains("vehicle.body_mass") && e.contains("-1") && e.contains("> 0"), "{e}");
+        let e = err("", &["road.class=Q"]);
+        assert!(e.contains("road.class") && e.contains("Q") && e.contains("A"), "{e}");
+        let e = err("", &["road.speed=0"]);
+        assert!(e.contains("road.speed") && e.contains("> 0"), "{e}");
+        let e = err("", &["road.rear=sideways"]);
+        assert!(e.contains("sideways") && e.contains("independent"), "{e}");
+        let e = err("", &["sim.dt=0.5"]);
+        assert!(e.contains("sim.dt") && e.contains("0.5"), "{e}");
+        let e = err("", &["sim.substeps=0"]);
+        assert!(e.contains("sim.substeps") && e.contains("[1, 10000]"), "{e}");
+        let e = err("", &["sim.warmup=20"]);
+        assert!(e.contains("sim.warmup") && e.contains("20"), "{e}");
+        let e = err("", &["control.mode=rocket"]);
+        assert!(e.contains("rocket") && e.contains("semi_active"), "{e}");
+        let e = err("", &["control.max_damping=100"]);
+        assert!(e.contains("control.max_damping") && e.contains("min_damping"), "{e}");
+        let e = err("", &["cost.weights=[1,2]"]);
+        assert!(e.contains("weights"), "{e}");
+        let e = err("", &["cost.weights=[0,0,0,0,0]"]);
+        assert!(e.contains("cost.weights") && e.contains("> 0"), "{e}");
+        let e = err("", &["cost.weights=[1,1,1,1,-1]"]);
+        assert!(e.contains("cost.weights[4]"), "{e}");
+        let e = err("", &["vehicle.seat_offset=3"]);
+        assert!(e.contains("vehicle.seat_offset") && e.contains("1.3"), "{e}");
+        let e = err("", &["noequals"]);
+        assert!(e.contains("noequals") && e.contains("section.key=value"), "{e}");
+        let e = err("", &["damper.model=cubic"]);
+        assert!(e.contains("cubic") && e.contains("asymmetric"), "{e}");
+        let e = err("", &["road.roughness=2"]);
+        assert!(e.contains("road.roughness"), "{e}");
+        let e = err("this is not toml", &[]);
+        assert!(!e.is_empty());
+        let e = err("", &["observation=camera"]);
+        assert!(e.contains("camera") && e.contains("sensors"), "{e}");
+        let e = Config::load(Some(Path::new("/nonexistent/halfcar.toml")), &[]).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/halfcar.toml"), "{e}");
+        let e = Config::from_json_str("{\"road\": {\"speed\": -3}}").unwrap_err().to_string();
+        assert!(e.contains("road.speed"), "{e}");
+    }
+}

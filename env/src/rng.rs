@@ -1,0 +1,172 @@
+//! Per-car random streams that vectorise: SplitMix64 counters and an exact Box–Muller transform
+//! built on branch-free `ln`/`sin`/`cos` polynomials (the library versions are opaque calls that
+//! keep the batched loop scalar).
+//!
+//! Each car owns one `u64` state; `seed + car_index` selects the stream, so a car's road does not
+//! depend on how many cars run beside it or on the thread that steps it.
+
+/// SplitMix64's increment (the golden ratio in 64-bit fixed point).
+pub const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// SplitMix64's output mix (Stafford variant 13): a bijection with full avalanche.
+#[inline(always)]
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Initial state of the stream `seed + index` (hashed twice so that nearby seeds and nearby cars
+/// start at unrelated points of the 2⁶⁴ cycle).
+pub fn stream_state(seed: u64, index: u64) -> u64 {
+    mix64(mix64(seed.wrapping_add(index)) ^ 0x5851_f42d_4c95_7f2d)
+}
+
+/// Advances a stream and returns a uniform in the open interval (0, 1) with 53 random bits.
+#[inline(always)]
+pub fn next_uniform(state: &mut u64) -> f64 {
+    *state = state.wrapping_add(GAMMA);
+    let bits = mix64(*state) >> 11;
+    (bits as i64 as f64 + 0.5) * (1.0 / 9_007_199_254_740_992.0)
+}
+
+/// Natural logarithm for finite x > 0 (normal numbers), |relative error| < 2e-15, branch-free.
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    const LN2: f64 = std::f64::consts::LN_2;
+    let bits = x.to_bits();
+    let e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { 0.5 * m } else { m };
+    let e = if big { e + 1 } else { e } as f64;
+    // ln(m) = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 0.1716: the series to s¹⁷ leaves < 1e-16.
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let p = 1.0
+        + s2 * (1.0 / 3.0
+            + s2 * (1.0 / 5.0
+                + s2 * (1.0 / 7.0
+                    + s2 * (1.0 / 9.0
+                        + s2 * (1.0 / 11.0 + s2 * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 * (1.0 / 17.0))))))));
+    e * LN2 + 2.0 * s * p
+}
+
+/// `(sin 2πt, cos 2πt)` for t in [0, 1], branch-free, |error| < 1e-15.
+#[inline(always)]
+pub fn sincos_turns(t: f64) -> (f64, f64) {
+    // Quadrant k = round(4t); remainder r in [−1/8, 1/8] turns, x = 2πr in [−π/4, π/4].
+    let k = (4.0 * t + 0.5).floor();
+    let x = (t - 0.25 * k) * std::f64::consts::TAU;
+    let x2 = x * x;
+    // Taylor series to x¹⁷ / x¹⁶: the first omitted term is below 5e-18 at π/4.
+    let s = x
+        * (1.0
+            + x2 * (-1.0 / 6.0
+                + x2 * (1.0 / 120.0
+                    + x2 * (-1.0 / 5040.0
+                        + x2 * (1.0 / 362_880.0
+                            + x2 * (-1.0 / 39_916_800.0
+                                + x2 * (1.0 / 6_227_020_800.0
+                                    + x2 * (-1.0 / 1_307_674_368_000.0 + x2 * (1.0 / 355_687_428_096_000.0)))))))));
+    let c = 1.0
+        + x2 * (-0.5
+            + x2 * (1.0 / 24.0
+                + x2 * (-1.0 / 720.0
+                    + x2 * (1.0 / 40_320.0
+                        + x2 * (-1.0 / 3_628_800.0
+                            + x2 * (1.0 / 479_001_600.0
+                                + x2 * (-1.0 / 87_178_291_200.0 + x2 * (1.0 / 20_922_789_888_000.0))))))));
+    let q = k - 4.0 * (0.25 * k).floor(); // k mod 4, as a float in {0, 1, 2, 3}
+    let (sin, cos) = if q == 0.0 {
+        (s, c)
+    } else if q == 1.0 {
+        (c, -s)
+    } else if q == 2.0 {
+        (-s, -c)
+    } else {
+        (-c, s)
+    };
+    (sin, cos)
+}
+
+/// Two independent standard normals from one stream (Box–Muller: exactly Gaussian, not an
+/// approximation by sums of uniforms).
+#[inline(always)]
+pub fn normal_pair(state: &mut u64) -> (f64, f64) {
+    let u1 = next_uniform(state);
+    let u2 = next_uniform(state);
+    let r = (-2.0 * ln(u1)).sqrt();
+    let (s, c) = sincos_turns(u2);
+    (r * c, r * s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ln_matches_std() {
+        let mut st = stream_state(1, 2);
+        for _ in 0..100_000 {
+            let u = next_uniform(&mut st);
+            assert!(u > 0.0 && u < 1.0);
+            let (a, b) = (ln(u), u.ln());
+            assert!((a - b).abs() <= 2e-15 * b.abs(), "ln({u}) = {a} vs {b}");
+        }
+        for x in [1e-300, 1e-16, 0.5, 0.70710678, 0.7071068, 1.0, 1.4142135, 2.0, 1e10] {
+            assert!((ln(x) - x.ln()).abs() <= 1e-15 * x.ln().abs().max(1.0), "{x}");
+        }
+    }
+
+    #[test]
+    fn sincos_matches_std() {
+        for i in 0..=100_000 {
+            let t = i as f64 / 100_000.0;
+            let (s, c) = sincos_turns(t);
+            let th = std::f64::consts::TAU * t;
+            assert!((s - th.sin()).abs() < 1e-15 && (c - th.cos()).abs() < 1e-15, "t = {t}");
+        }
+    }
+
+    #[test]
+    fn normals_are_standard_gaussian() {
+        // 1e6 draws: the standard errors of the mean, variance and kurtosis are 1e-3, 1.4e-3 and
+        // 2.4e-3·24^½ ≈ 5e-3; assert at ~4 standard errors.
+        let mut st = stream_state(42, 0);
+        let n = 1_000_000;
+        let (mut s1, mut s2, mut s4, mut tail) = (0.0, 0.0, 0.0, 0usize);
+        let mut corr = 0.0;
+        for _ in 0..n / 2 {
+            let (a, b) = normal_pair(&mut st);
+            for v in [a, b] {
+                s1 += v;
+                s2 += v * v;
+                s4 += v * v * v * v;
+                if v.abs() > 3.0 {
+                    tail += 1;
+                }
+            }
+            corr += a * b;
+        }
+        let nf = n as f64;
+        let mean = s1 / nf;
+        let var = s2 / nf - mean * mean;
+        let kurt = s4 / nf / (var * var);
+        assert!(mean.abs() < 4e-3, "mean {mean}");
+        assert!((var - 1.0).abs() < 6e-3, "var {var}");
+        assert!((kurt - 3.0).abs() < 0.04, "kurtosis {kurt}");
+        assert!((corr / (nf / 2.0)).abs() < 6e-3, "pair correlation");
+        // P(|x| > 3) = 0.0026998: 2700 ± 52 expected in 1e6 draws; ±5σ.
+        assert!((tail as f64 - 2699.8).abs() < 260.0, "tail count {tail}");
+    }
+
+    #[test]
+    fn streams_differ_by_seed_and_index() {
+        let a = stream_state(7, 0);
+        let b = stream_state(7, 1);
+        let c = stream_state(9, 0);
+        assert!(a != b && a != c && b != c);
+        assert_eq!(stream_state(7, 1), stream_state(8, 0), "stream = seed + index, as documented");
+    }
+}

@@ -1,8 +1,11 @@
 //! # halfcar-trainer
 //!
 //! Controllers for the half car and the tools to make and judge them: the [`policy::Policy`]
-//! trait and its implementations, evaluation over any `VecEnv` ([`eval`]).
+//! trait and its implementations, evaluation over any `VecEnv` ([`eval`]), policy files
+//! ([`policy_file`]) and the `halfcar-train` subcommands ([`cli`]).
 #![warn(missing_docs)]
 
+pub mod cli;
 pub mod eval;
 pub mod policy;
+pub mod policy_file;

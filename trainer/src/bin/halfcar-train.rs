@@ -1,0 +1,34 @@
+//! `halfcar-train`: evolve, evaluate, benchmark and report suspension controllers.
+//!
+//! Each subcommand lives in its own module of `halfcar_trainer::cli`.
+
+use clap::{Parser, Subcommand};
+use halfcar_trainer::cli;
+
+#[derive(Parser)]
+#[command(name = "halfcar-train", version, about = "Train, evaluate, benchmark and report half-car suspension controllers")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Evolve a neural-network controller (GA neuroevolution, or the paper's GA + backprop).
+    Train(cli::train::TrainArgs),
+    /// Evaluate one policy and print the MODEL.md §8 metrics and the improvement over passive.
+    Evaluate(cli::evaluate::EvaluateArgs),
+    /// Run a policy × road × speed × seed grid and write CSV, Markdown and plots.
+    Benchmark(cli::benchmark::BenchmarkArgs),
+    /// Write the paper's figures and Table 1 for a policy against a baseline.
+    Report(cli::report::ReportArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().cmd {
+        Cmd::Train(a) => cli::train::run(a),
+        Cmd::Evaluate(a) => cli::evaluate::run(a),
+        Cmd::Benchmark(a) => cli::benchmark::run(a),
+        Cmd::Report(a) => cli::report::run(a),
+    }
+}

@@ -1,0 +1,6 @@
+//! The subcommands of `halfcar-train`, one module each.
+
+pub mod benchmark;
+pub mod evaluate;
+pub mod report;
+pub mod train;

@@ -235,15 +235,7 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, cost: &mut L) {
             t.acc_b[l] = dx[6];
             t.acc_th[l] = dx[7];
             t.acc_p[l] = dx[5];
-            let y = [
-                dx[6],
-                dx[7],
-                dx[5],
-                xn[1] + p.a * xn[2] - xn[3],
-                xn[1] - p.b * xn[2] - xn[4],
-                f.f_tf,
-                f.f_tr,
-            ];
+            let y = [dx[6], dx[7], dx[5], xn[1] + p.a * xn[2] - xn[3], xn[1] - p.b * xn[2] - xn[4], f.f_tf, f.f_tr];
             let j = k.mult[0] * y[0] * y[0]
                 + k.mult[1] * y[1] * y[1]
                 + k.mult[2] * y[2] * y[2]
@@ -336,10 +328,9 @@ pub fn observation_channels(config: &Config) -> (Vec<String>, Vec<f64>) {
             ];
             (rows.iter().map(|r| r.0.to_string()).collect(), rows.iter().map(|r| rms(&r.1)).collect())
         }
-        ObservationPreset::Full => (
-            STATE_NAMES.iter().map(|s| s.to_string()).collect(),
-            (0..12).map(|i| p[(i, i)].sqrt()).collect(),
-        ),
+        ObservationPreset::Full => {
+            (STATE_NAMES.iter().map(|s| s.to_string()).collect(), (0..12).map(|i| p[(i, i)].sqrt()).collect())
+        }
     }
 }
 
@@ -525,14 +516,16 @@ impl BatchEnv {
                     ControlMode::Active => {
                         t.u_f[l] = af * cfg.control.max_force;
                         t.u_r[l] = ar * cfg.control.max_force;
-                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) = (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
+                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) =
+                            (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
                         t.ang_f[l] = d.passive_angle;
                         t.ang_r[l] = d.passive_angle;
                     }
                     ControlMode::Passive => {
                         t.u_f[l] = 0.0;
                         t.u_r[l] = 0.0;
-                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) = (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
+                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) =
+                            (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
                         t.ang_f[l] = d.passive_angle;
                         t.ang_r[l] = d.passive_angle;
                     }
@@ -594,7 +587,14 @@ impl VecEnv for BatchEnv {
                 reset_lane(t, l, &k, 0);
                 t.clear_metrics(l);
                 if car < n {
-                    write_obs(t, l, self.config.observation, &k, &self.d.inv_scales, &mut obs[car * od..(car + 1) * od]);
+                    write_obs(
+                        t,
+                        l,
+                        self.config.observation,
+                        &k,
+                        &self.d.inv_scales,
+                        &mut obs[car * od..(car + 1) * od],
+                    );
                 }
             }
         }

@@ -138,7 +138,13 @@ impl StateSpace {
 pub fn lyapunov(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>, LinearError> {
     let n = a.nrows();
     if a.ncols() != n || q.nrows() != n || q.ncols() != n {
-        return Err(LinearError::Dimension(format!("A is {}x{}, Q is {}x{}", a.nrows(), a.ncols(), q.nrows(), q.ncols())));
+        return Err(LinearError::Dimension(format!(
+            "A is {}x{}, Q is {}x{}",
+            a.nrows(),
+            a.ncols(),
+            q.nrows(),
+            q.ncols()
+        )));
     }
     // vec(A P + P Aᵀ) = (I ⊗ A + A ⊗ I) vec(P) with column-major vec.
     let mut k = DMatrix::zeros(n * n, n * n);
@@ -242,7 +248,15 @@ mod tests {
         // issue's requirement; exact Lyapunov solutions agree far better (~1e-10).
         let o = oracle();
         let ms = PassiveReference::new(&Config::default()).ms;
-        let keys = ["body_acc", "pitch_acc", "passenger_acc", "front_travel", "rear_travel", "front_tyre_load", "rear_tyre_load"];
+        let keys = [
+            "body_acc",
+            "pitch_acc",
+            "passenger_acc",
+            "front_travel",
+            "rear_travel",
+            "front_tyre_load",
+            "rear_tyre_load",
+        ];
         for (i, k) in keys.iter().enumerate() {
             let want = o["passive_mean_squares"][k].as_f64().unwrap();
             assert!((ms[i] / want - 1.0).abs() < 1e-3, "{k}: {} vs {want}", ms[i]);

@@ -86,8 +86,16 @@ impl WkFilter {
             }
             let kk = s.warp / (0.5 * s.warp * dt).tan();
             let (b, a) = (s.b, s.a);
-            let nb = [b[0] + b[1] * kk + b[2] * kk * kk, 2.0 * b[0] - 2.0 * b[2] * kk * kk, b[0] - b[1] * kk + b[2] * kk * kk];
-            let na = [a[0] + a[1] * kk + a[2] * kk * kk, 2.0 * a[0] - 2.0 * a[2] * kk * kk, a[0] - a[1] * kk + a[2] * kk * kk];
+            let nb = [
+                b[0] + b[1] * kk + b[2] * kk * kk,
+                2.0 * b[0] - 2.0 * b[2] * kk * kk,
+                b[0] - b[1] * kk + b[2] * kk * kk,
+            ];
+            let na = [
+                a[0] + a[1] * kk + a[2] * kk * kk,
+                2.0 * a[0] - 2.0 * a[2] * kk * kk,
+                a[0] - a[1] * kk + a[2] * kk * kk,
+            ];
             coeffs[k] = [nb[0] / na[0], nb[1] / na[0], nb[2] / na[0], na[1] / na[0], na[2] / na[0]];
         }
         Self { coeffs }
@@ -184,7 +192,8 @@ mod tests {
     use super::*;
 
     // MODEL.md §8's check values, printed to 3 decimals.
-    const CHECK: [(f64, f64); 7] = [(0.5, 0.418), (1.0, 0.482), (2.0, 0.531), (4.0, 0.967), (5.0, 1.039), (8.0, 1.036), (16.0, 0.769)];
+    const CHECK: [(f64, f64); 7] =
+        [(0.5, 0.418), (1.0, 0.482), (2.0, 0.531), (4.0, 0.967), (5.0, 1.039), (8.0, 1.036), (16.0, 0.769)];
 
     #[test]
     fn wk_matches_iso_check_values() {

@@ -159,10 +159,7 @@ pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plan
     let acc_th = (p.e * f_s - p.a * f_f + p.b * f_r) * p.inv_i;
     let acc_uf = (f_f - f_tf) * p.inv_muf;
     let acc_ur = (f_r - f_tr) * p.inv_mur;
-    (
-        [vp, vb, w, vuf, vur, acc_p, acc_b, acc_th, acc_uf, acc_ur],
-        Forces { f_s, f_f, f_r, damp_f, damp_r, f_tf, f_tr },
-    )
+    ([vp, vb, w, vuf, vur, acc_p, acc_b, acc_th, acc_uf, acc_ur], Forces { f_s, f_f, f_r, damp_f, damp_r, f_tf, f_tr })
 }
 
 /// One RK4 step of length `h` with the road moving linearly from `q0` to `q1` over the step.
@@ -277,7 +274,8 @@ mod tests {
         x[ix::ZB] = 0.05;
         x[ix::TH] = 0.02;
         x[ix::VUF] = 0.3;
-        let inp = StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: 2502.0, c_comp_f: 1034.0, c_ext_r: 2502.0, c_comp_r: 1034.0 };
+        let inp =
+            StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: 2502.0, c_comp_f: 1034.0, c_ext_r: 2502.0, c_comp_r: 1034.0 };
         let mut e = energy(&x, &v);
         let e0 = e;
         for _ in 0..5000 {

@@ -475,9 +475,7 @@ fn apply_overrides(t: &mut toml::Table, overrides: &[String]) -> Result<(), Conf
         if path.len() == 1 {
             t.insert(path[0].clone(), value);
         } else {
-            let sec = t
-                .entry(path[0].clone())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let sec = t.entry(path[0].clone()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
             match sec {
                 toml::Value::Table(s) => {
                     s.insert(path[1].clone(), value);
@@ -508,10 +506,8 @@ impl Config {
     /// Reads an optional TOML file and applies overrides.
     pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
         let text = match path {
-            Some(p) => std::fs::read_to_string(p).map_err(|e| ConfigError::Io {
-                path: p.display().to_string(),
-                reason: e.to_string(),
-            })?,
+            Some(p) => std::fs::read_to_string(p)
+                .map_err(|e| ConfigError::Io { path: p.display().to_string(), reason: e.to_string() })?,
             None => String::new(),
         };
         Self::from_toml_with_overrides(&text, overrides)
@@ -567,19 +563,36 @@ impl Config {
             -v.cg_to_rear_axle,
             v.cg_to_front_axle,
             false,
-            &format!("between -cg_to_rear_axle and cg_to_front_axle: [-{}, {}] m", v.cg_to_rear_axle, v.cg_to_front_axle),
+            &format!(
+                "between -cg_to_rear_axle and cg_to_front_axle: [-{}, {}] m",
+                v.cg_to_rear_axle, v.cg_to_front_axle
+            ),
         )?;
         range("damper.extension", self.damper.extension, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
         range("damper.compression", self.damper.compression, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
         let r = &self.road;
         if let Some(g) = r.roughness {
-            range("road.roughness", g, 0.0, 1.0, false, "a finite number >= 0 and <= 1 m^3 (ISO 8608 class H is 2.62e-1)")?;
+            range(
+                "road.roughness",
+                g,
+                0.0,
+                1.0,
+                false,
+                "a finite number >= 0 and <= 1 m^3 (ISO 8608 class H is 2.62e-1)",
+            )?;
         }
         range("road.speed", r.speed, 0.0, 100.0, true, "a finite number > 0 and <= 100 m/s")?;
         pos("road.n0", r.n0, 10.0)?;
         pos("road.n00", r.n00, 10.0)?;
         let s = &self.sim;
-        range("sim.dt", s.dt, 0.0, 0.01, true, "a finite number > 0 and <= 0.01 s (RK4 needs ~20 steps per wheel-hop period)")?;
+        range(
+            "sim.dt",
+            s.dt,
+            0.0,
+            0.01,
+            true,
+            "a finite number > 0 and <= 0.01 s (RK4 needs ~20 steps per wheel-hop period)",
+        )?;
         if s.substeps == 0 || s.substeps > 10_000 {
             return Err(ConfigError::OutOfRange {
                 key: "sim.substeps".into(),
@@ -587,8 +600,22 @@ impl Config {
                 allowed: "an integer in [1, 10000]".into(),
             });
         }
-        range("sim.duration", s.duration, s.control_dt() * 0.5, 1e6, false, &format!("at least one control period ({} s) and at most 1e6 s", s.control_dt()))?;
-        range("sim.warmup", s.warmup, 0.0, s.duration, false, &format!("between 0 and sim.duration ({} s)", s.duration))?;
+        range(
+            "sim.duration",
+            s.duration,
+            s.control_dt() * 0.5,
+            1e6,
+            false,
+            &format!("at least one control period ({} s) and at most 1e6 s", s.control_dt()),
+        )?;
+        range(
+            "sim.warmup",
+            s.warmup,
+            0.0,
+            s.duration,
+            false,
+            &format!("between 0 and sim.duration ({} s)", s.duration),
+        )?;
         if s.warmup_steps() >= (s.duration / s.dt).round() as u64 {
             return Err(ConfigError::OutOfRange {
                 key: "sim.warmup".into(),
@@ -649,7 +676,11 @@ mod tests {
     fn toml_and_overrides() {
         let c = Config::from_toml_with_overrides(
             "[road]\nspeed = 30.0\n",
-            &["road.class=\"D\"".into(), "cost.weights=[0.5,0.1,0.2,0.1,0.1]".into(), "control.mode=semi_active".into()],
+            &[
+                "road.class=\"D\"".into(),
+                "cost.weights=[0.5,0.1,0.2,0.1,0.1]".into(),
+                "control.mode=semi_active".into(),
+            ],
         )
         .unwrap();
         assert_eq!(c.road.speed, 30.0);

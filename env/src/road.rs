@@ -188,9 +188,15 @@ mod tests {
             let meas = mean(&|k| acc[k]);
             let model = mean(&|k| r.psd(freqs[k]));
             let iso = mean(&|k| r.iso_psd(freqs[k]));
-            assert!((meas / model - 1.0).abs() < 0.10, "class {class} {speed} m/s band {lo:.2} Hz: {meas:e} vs filter {model:e}");
+            assert!(
+                (meas / model - 1.0).abs() < 0.10,
+                "class {class} {speed} m/s band {lo:.2} Hz: {meas:e} vs filter {model:e}"
+            );
             if lo >= 3.0 * r.f0() {
-                assert!((meas / iso - 1.0).abs() < 0.10, "class {class} {speed} m/s band {lo:.2} Hz: {meas:e} vs ISO {iso:e}");
+                assert!(
+                    (meas / iso - 1.0).abs() < 0.10,
+                    "class {class} {speed} m/s band {lo:.2} Hz: {meas:e} vs ISO {iso:e}"
+                );
                 iso_bands += 1;
             }
             lo = hi;

@@ -120,7 +120,11 @@ impl Summary {
             ("peak control force", format!("{:.1}", self.peak_force), "N"),
             ("front control force RMS", format!("{:.1}", self.front_force_rms), "N"),
             ("rear control force RMS", format!("{:.1}", self.rear_force_rms), "N"),
-            ("stepper angle front / rear", format!("{:.2} / {:.2}", self.front_stepper_angle_deg, self.rear_stepper_angle_deg), "deg"),
+            (
+                "stepper angle front / rear",
+                format!("{:.2} / {:.2}", self.front_stepper_angle_deg, self.rear_stepper_angle_deg),
+                "deg",
+            ),
             ("cars", self.cars.to_string(), ""),
         ];
         let w = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
@@ -151,7 +155,12 @@ pub fn run_constant_action(
     for _ in 0..spec.max_episode_steps {
         env.step(
             &actions,
-            halfcar_protocol::StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
+            halfcar_protocol::StepBuffers {
+                obs: &mut obs,
+                rewards: &mut rew,
+                terminated: &mut term,
+                truncated: &mut trunc,
+            },
         )?;
     }
     env.metrics()

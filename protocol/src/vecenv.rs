@@ -168,11 +168,7 @@ pub trait VecEnv {
 }
 
 /// Checks the lengths of a step's buffers against `spec`; implementations call it first.
-pub fn check_step_buffers(
-    spec: &EnvSpec,
-    actions: &[f32],
-    out: &StepBuffers<'_>,
-) -> Result<(), EnvError> {
+pub fn check_step_buffers(spec: &EnvSpec, actions: &[f32], out: &StepBuffers<'_>) -> Result<(), EnvError> {
     let n = spec.num_envs;
     let want = [
         ("actions", n * spec.act_dim, actions.len()),

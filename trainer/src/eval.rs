@@ -18,7 +18,10 @@ pub fn rollout(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Resu
     let mut total = 0.0f64;
     for _ in 0..spec.max_episode_steps {
         policy.act(&spec, &obs, &mut actions);
-        env.step(&actions, StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc })?;
+        env.step(
+            &actions,
+            StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
+        )?;
         total += rew.iter().map(|&r| r as f64).sum::<f64>();
     }
     let mean = total / (n as f64 * spec.max_episode_steps as f64);

@@ -61,7 +61,10 @@ fn parse_action(s: &str) -> Result<[f32; 2]> {
     let mut a = [0.0f32; 2];
     for (i, p) in parts.iter().enumerate() {
         let v: f32 = p.trim().parse().with_context(|| format!("--action {s:?}: {p:?} is not a number"))?;
-        anyhow::ensure!(v.is_finite() && (-1.0..=1.0).contains(&v), "--action {s:?}: {v} is out of range: each value must be in [-1, 1]");
+        anyhow::ensure!(
+            v.is_finite() && (-1.0..=1.0).contains(&v),
+            "--action {s:?}: {v} is out of range: each value must be in [-1, 1]"
+        );
         a[i] = v;
     }
     Ok(a)

@@ -6,7 +6,11 @@ use clap::{Parser, Subcommand};
 use halfcar_trainer::cli;
 
 #[derive(Parser)]
-#[command(name = "halfcar-train", version, about = "Train, evaluate, benchmark and report half-car suspension controllers")]
+#[command(
+    name = "halfcar-train",
+    version,
+    about = "Train, evaluate, benchmark and report half-car suspension controllers"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

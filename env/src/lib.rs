@@ -11,6 +11,7 @@
 pub mod batch;
 pub mod damper;
 pub mod linear;
+pub mod lqr;
 pub mod metrics;
 pub mod model;
 pub mod params;

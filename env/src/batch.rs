@@ -300,7 +300,7 @@ pub struct BatchEnv {
 
 /// Observation channel names and their passive RMS scales for a preset.
 pub fn observation_channels(config: &Config) -> (Vec<String>, Vec<f64>) {
-    let ss = StateSpace::new(config);
+    let ss = StateSpace::normalising(config);
     let p = ss.covariance().expect("passive plant is stable");
     let (a, b) = (config.vehicle.cg_to_front_axle, config.vehicle.cg_to_rear_axle);
     let row = |entries: &[(usize, f64)]| {

@@ -51,6 +51,17 @@ impl StateSpace {
         Self::with_damping(config, config.damper.mean())
     }
 
+    /// The plant whose passive statistics normalise the cost and the observations: `config`'s,
+    /// except that a perfectly smooth road (`road.roughness = 0`, where every mean square is 0)
+    /// is normalised by the class C road instead (mean squares scale linearly with G_q).
+    pub fn normalising(config: &Config) -> Self {
+        let mut c = config.clone();
+        if c.road.gq() <= 0.0 {
+            c.road.roughness = Some(crate::params::RoadClass::C.roughness());
+        }
+        Self::with_damping(&c, c.damper.mean())
+    }
+
     /// The plant with a linear damper of coefficient `c` (N·s/m) on both axles.
     pub fn with_damping(config: &Config, c: f64) -> Self {
         let p = Plant::from_config(config);
@@ -176,9 +187,10 @@ pub struct PassiveReference {
 }
 
 impl PassiveReference {
-    /// From the linearised passive plant of `config` (independent-road model).
+    /// From the linearised passive plant of `config` (independent-road model; see
+    /// [`StateSpace::normalising`] for the smooth road).
     pub fn new(config: &Config) -> Self {
-        let ss = StateSpace::new(config);
+        let ss = StateSpace::normalising(config);
         let p = ss.covariance().expect("the passive half car is asymptotically stable");
         let v = StateSpace::mean_squares(&ss.c, &p);
         let mut ms = [0.0; 7];

@@ -226,7 +226,8 @@ pub enum RearRoad {
 pub struct RoadParams {
     /// ISO 8608 class "A".."H"; ignored when `roughness` is set. Default "C".
     pub class: Option<RoadClass>,
-    /// G_q(n0) in m³, overriding `class`.
+    /// G_q(n0) in m³, overriding `class`. 0 is a perfectly smooth road (the cost and the
+    /// observation scales are then normalised by the class C road's passive statistics).
     pub roughness: Option<f64>,
     /// Vehicle speed V, m/s.
     pub speed: f64,

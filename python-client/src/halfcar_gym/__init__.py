@@ -1,0 +1,66 @@
+"""halfcar_gym: gymnasium environments for the halfcar 5-DOF half-car suspension model.
+
+The cars run in a ``halfcar-env serve`` process (Rust) and are stepped over iceoryx2 zero-copy
+shared memory. ``import halfcar_gym`` registers ``halfcar/HalfCar-v0``::
+
+    import gymnasium as gym, halfcar_gym
+    env = gym.make("halfcar/HalfCar-v0", config={"road": {"class": "D"}})
+    envs = gym.make_vec("halfcar/HalfCar-v0", num_envs=4096, vectorization_mode="vector_entry_point")
+
+Stable-baselines3: :class:`halfcar_gym.sb3.HalfCarVecEnv`.
+"""
+
+from __future__ import annotations
+
+import gymnasium as _gym
+
+from ._client import EnvSpec, NotResetError, server_info
+from ._server import find_binary
+from .env import CONTROL_MODES, OBSERVATION_PRESETS, HalfCarEnv, HalfCarVectorEnv
+from .errors import (
+    ActionDtypeError,
+    BinaryNotFoundError,
+    ConfigError,
+    HalfCarError,
+    HalfCarTimeoutError,
+    InvalidActionError,
+    ProtocolError,
+    ServerBusyError,
+    ServerGoneError,
+    ServerNotFoundError,
+    VersionMismatchError,
+)
+
+__version__ = "0.1.0"
+
+ENV_ID = "halfcar/HalfCar-v0"
+
+if ENV_ID not in _gym.registry:
+    _gym.register(
+        id=ENV_ID,
+        entry_point="halfcar_gym.env:HalfCarEnv",
+        vector_entry_point="halfcar_gym.env:HalfCarVectorEnv",
+    )
+
+__all__ = [
+    "ENV_ID",
+    "CONTROL_MODES",
+    "OBSERVATION_PRESETS",
+    "EnvSpec",
+    "HalfCarEnv",
+    "HalfCarVectorEnv",
+    "find_binary",
+    "server_info",
+    "ActionDtypeError",
+    "BinaryNotFoundError",
+    "ConfigError",
+    "HalfCarError",
+    "HalfCarTimeoutError",
+    "InvalidActionError",
+    "NotResetError",
+    "ProtocolError",
+    "ServerBusyError",
+    "ServerGoneError",
+    "ServerNotFoundError",
+    "VersionMismatchError",
+]

@@ -1,0 +1,278 @@
+"""The embedded server: a private ``halfcar-env serve`` child process per env.
+
+The child never outlives its env:
+
+* ``close()`` and garbage collection (``weakref.finalize``) stop it with SIGTERM (it removes its
+  shared memory), then SIGKILL after a grace period;
+* interpreter exit runs the same finalizer (``atexit``);
+* if the Python process dies (even by SIGKILL), the kernel sends the child SIGTERM
+  (``prctl(PR_SET_PDEATHSIG)``, set between fork and exec, with a check that the parent did not
+  already die). The parent-death signal fires when the *thread* that forked the child exits, so
+  children are always forked from the main thread or from one long-lived spawner thread.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import itertools
+import os
+import queue
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import weakref
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+from .errors import BinaryNotFoundError, HalfCarError
+
+_PR_SET_PDEATHSIG = 1
+_counter = itertools.count(1)
+_libc: Any = None
+
+
+def _load_libc() -> Any:
+    global _libc
+    if _libc is None:
+        _libc = ctypes.CDLL(None, use_errno=True)
+    return _libc
+
+
+def unique_name(prefix: str = "pyenv") -> str:
+    """A server name no other env uses: ``pyenv-<pid>-<counter>-<random>``."""
+    return f"{prefix}-{os.getpid()}-{next(_counter)}-{secrets.token_hex(3)}"
+
+
+def _candidates() -> list[Path]:
+    out: list[Path] = []
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "Cargo.toml").is_file() and (parent / "env").is_dir():
+            target = Path(os.environ.get("CARGO_TARGET_DIR", parent / "target"))
+            out += [target / "release" / "halfcar-env", target / "debug" / "halfcar-env"]
+            break
+    return out
+
+
+def find_binary() -> str:
+    """``$HALFCAR_ENV_BIN``, then ``halfcar-env`` on ``PATH``, then the workspace's target dir."""
+    env = os.environ.get("HALFCAR_ENV_BIN")
+    if env:
+        if os.path.isfile(env) and os.access(env, os.X_OK):
+            return env
+        raise BinaryNotFoundError(f"HALFCAR_ENV_BIN={env!r} is not an executable file")
+    on_path = shutil.which("halfcar-env")
+    if on_path:
+        return on_path
+    found = [p for p in _candidates() if p.is_file() and os.access(p, os.X_OK)]
+    if found:
+        return str(max(found, key=lambda p: p.stat().st_mtime))
+    raise BinaryNotFoundError(
+        "cannot find the `halfcar-env` executable needed for an embedded server: set HALFCAR_ENV_BIN, "
+        "put it on PATH, or build it in the workspace with `cargo build -p halfcar-env` "
+        "(target/debug/halfcar-env); or pass server=NAME to attach to a running `halfcar-env serve --name NAME`"
+    )
+
+
+def _preexec(parent: int) -> Callable[[], None]:
+    def run() -> None:
+        libc = _load_libc()
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before prctl
+            os._exit(1)
+
+    return run
+
+
+class _Spawner:
+    """A long-lived daemon thread that forks children for callers on other threads."""
+
+    def __init__(self) -> None:
+        self._q: "queue.Queue[tuple[Callable[[], Any], queue.Queue[Any]]]" = queue.Queue()
+        self._t = threading.Thread(target=self._run, name="halfcar-spawner", daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while True:
+            fn, out = self._q.get()
+            try:
+                out.put((True, fn()))
+            except BaseException as e:  # noqa: BLE001 - handed back to the caller
+                out.put((False, e))
+
+    def call(self, fn: Callable[[], Any]) -> Any:
+        out: "queue.Queue[Any]" = queue.Queue()
+        self._q.put((fn, out))
+        ok, v = out.get(timeout=30)
+        if ok:
+            return v
+        raise v
+
+
+_spawner: Optional[_Spawner] = None
+_spawner_lock = threading.Lock()
+
+
+def _spawn(fn: Callable[[], Any]) -> Any:
+    global _spawner
+    if threading.current_thread() is threading.main_thread():
+        _load_libc()
+        return fn()
+    with _spawner_lock:
+        if _spawner is None:
+            _spawner = _Spawner()
+    _load_libc()
+    return _spawner.call(fn)
+
+
+def _stop(proc: subprocess.Popen, grace: float = 2.0) -> None:
+    """SIGTERM, wait up to ``grace`` s, then SIGKILL; always reaps the child."""
+    if proc.poll() is None:
+        try:
+            proc.send_signal(signal.SIGTERM)
+        except OSError:
+            pass
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+    for f in (proc.stdout, proc.stderr):
+        try:
+            if f is not None:
+                f.close()
+        except OSError:
+            pass
+
+
+class EmbeddedServer:
+    """A private ``halfcar-env serve --name NAME`` child, stopped by :meth:`stop`, by garbage
+    collection of this object or at interpreter exit."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        binary: Optional[str] = None,
+        name: Optional[str] = None,
+        startup_timeout: float = 10.0,
+        extra_args: tuple[str, ...] = (),
+    ) -> None:
+        self.binary = binary or find_binary()
+        self.name = name or unique_name()
+        args = [
+            self.binary,
+            "serve",
+            "--name",
+            self.name,
+            "--max-sessions",
+            "2",
+            "--max-cars",
+            str(max(int(num_envs), 1)),
+            *extra_args,
+        ]
+        parent = os.getpid()
+        env = dict(os.environ)
+        env.setdefault("IOX2_LOG_LEVEL", "Error")
+
+        def start() -> subprocess.Popen:
+            return subprocess.Popen(
+                args,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                preexec_fn=_preexec(parent),
+                env=env,
+                close_fds=True,
+            )
+
+        try:
+            self.proc: subprocess.Popen = _spawn(start)
+        except OSError as e:
+            raise BinaryNotFoundError(f"cannot start {self.binary!r}: {e}") from e
+        self.pid = self.proc.pid
+        self._finalizer = weakref.finalize(self, _stop, self.proc)
+        try:
+            self._wait_ready(startup_timeout)
+        except BaseException:
+            self.stop()
+            raise
+        # drain stderr so a chatty server never blocks on a full pipe
+        threading.Thread(target=_drain, args=(self.proc.stderr, self._stderr_tail), daemon=True).start()
+
+    _stderr_tail: list[bytes]
+
+    def _wait_ready(self, timeout: float) -> None:
+        import selectors
+
+        self._stderr_tail = []
+        out = self.proc.stdout
+        assert out is not None
+        sel = selectors.DefaultSelector()
+        sel.register(out, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout
+        buf = b""
+        try:
+            while b"\n" not in buf:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise HalfCarError(
+                        f"embedded server `{self.name}` ({self.binary}) did not print `ready` within {timeout} s"
+                    )
+                if sel.select(timeout=min(left, 0.1)):
+                    chunk = os.read(out.fileno(), 4096)
+                    if not chunk:
+                        break
+                    buf += chunk
+                elif self.proc.poll() is not None:
+                    break
+        finally:
+            sel.close()
+        if not buf.startswith(b"ready"):
+            try:
+                self.proc.wait(timeout=2)
+            except subprocess.TimeoutExpired:
+                pass
+            err = b""
+            if self.proc.stderr is not None:
+                try:
+                    os.set_blocking(self.proc.stderr.fileno(), False)
+                    err = self.proc.stderr.read() or b""
+                except (OSError, ValueError):
+                    pass
+            raise HalfCarError(
+                f"embedded server `{self.name}` failed to start (exit code {self.proc.returncode}): "
+                f"{(buf + err).decode(errors='replace').strip()[-2000:]}"
+            )
+
+    def alive(self) -> bool:
+        """Whether the child still runs."""
+        return self.proc.poll() is None
+
+    def stop(self) -> None:
+        """Stops the child (SIGTERM, then SIGKILL after 2 s). Idempotent."""
+        self._finalizer()
+
+    def stderr_tail(self) -> str:
+        return b"".join(self._stderr_tail[-20:]).decode(errors="replace")
+
+
+def _drain(f: Any, tail: list[bytes]) -> None:
+    try:
+        for line in f:
+            tail.append(line)
+            if len(tail) > 100:
+                del tail[:50]
+    except (OSError, ValueError):
+        pass
+
+
+if sys.platform != "linux":  # pragma: no cover
+    raise ImportError("halfcar_gym's embedded server needs Linux (prctl PR_SET_PDEATHSIG)")

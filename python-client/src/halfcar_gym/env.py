@@ -1,0 +1,340 @@
+"""gymnasium environments over a ``halfcar-env serve`` session (zero-copy shared memory)."""
+
+from __future__ import annotations
+
+import copy as _copy
+import weakref
+from typing import Any, Optional, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
+
+from . import _wire
+from ._client import EnvSpec, Session
+from ._server import EmbeddedServer
+from .errors import ActionDtypeError, HalfCarError, InvalidActionError
+
+try:  # gymnasium >= 1.1
+    from gymnasium.vector import AutoresetMode
+
+    _NEXT_STEP: Any = AutoresetMode.NEXT_STEP
+except ImportError:  # pragma: no cover - gymnasium 1.0
+    _NEXT_STEP = "NextStep"
+
+OBSERVATION_PRESETS = ("paper", "sensors", "full")
+CONTROL_MODES = ("active", "semi_active", "passive")
+
+_U64 = 1 << 64
+
+
+def build_config(
+    config: Optional[dict[str, Any]], observation: Optional[str], control_mode: Optional[str]
+) -> Optional[dict[str, Any]]:
+    """Merges the ``observation`` and ``control_mode`` shortcuts into a TOML-shaped config dict.
+    ``None`` (nothing given) lets the server use its own config."""
+    if config is not None and not isinstance(config, dict):
+        raise TypeError(f"config must be a dict of TOML sections (e.g. {{'road': {{'class': 'D'}}}}), got {config!r}")
+    cfg = _copy.deepcopy(config) if config else {}
+    if observation is not None:
+        if observation not in OBSERVATION_PRESETS:
+            raise ValueError(f"observation = {observation!r} is out of range: one of {OBSERVATION_PRESETS}")
+        cfg["observation"] = observation
+    if control_mode is not None:
+        if control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode = {control_mode!r} is out of range: one of {CONTROL_MODES}")
+        control = dict(cfg.get("control") or {})
+        control["mode"] = control_mode
+        cfg["control"] = control
+    return cfg or None
+
+
+def _close_backend(session: Optional[Session], server: Optional[EmbeddedServer]) -> None:
+    try:
+        if session is not None:
+            session.close()
+    finally:
+        if server is not None:
+            server.stop()
+
+
+class _Backend:
+    """A session plus (for an embedded env) the server process it runs on."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: Optional[dict[str, Any]],
+        server: Optional[str],
+        timeout: float,
+        spin: float,
+        binary: Optional[str],
+        protocol_version: int,
+    ) -> None:
+        self.embedded: Optional[EmbeddedServer] = None
+        self.session: Optional[Session] = None
+        if server is None:
+            self.embedded = EmbeddedServer(num_envs, binary=binary)
+            name = self.embedded.name
+            alive = self.embedded.alive
+        else:
+            if not isinstance(server, str) or not server:
+                raise TypeError(f"server must be the NAME of a `halfcar-env serve --name NAME`, got {server!r}")
+            name, alive = server, None
+        self.name = name
+        try:
+            self.session = Session(
+                name, num_envs, config, timeout=timeout, spin=spin, alive=alive, protocol_version=protocol_version
+            )
+        except BaseException:
+            if self.embedded is not None:
+                self.embedded.stop()
+            raise
+        self._finalizer = weakref.finalize(self, _close_backend, self.session, self.embedded)
+
+    def close(self) -> None:
+        self._finalizer()
+
+
+class HalfCarVectorEnv(gym.vector.VectorEnv):
+    """N half cars stepped as one batch on a ``halfcar-env serve`` server.
+
+    Each car is MODEL.md's 5-DOF half car with a passenger seat on its own ISO 8608 random road;
+    car ``i`` of a batch reset with seed ``s`` uses the random stream ``s + i`` (so car ``i`` equals
+    a :class:`HalfCarEnv` reset with seed ``s + i``).
+
+    **Observation** (float32 ``Box(-inf, inf, (num_envs, obs_dim))``): each channel divided by its
+    passive RMS, so values are O(1); physical value = ``obs * obs_scales``. Presets: ``paper``
+    (body acceleration), ``sensors`` (9 channels, default), ``full`` (the 12 states). The channel
+    names are ``obs_names``.
+
+    **Action** (float32 ``Box(-1, 1, (num_envs, 2))``, ``[front, rear]``): a force ``a * max_force``
+    (``active``, default), a damping in ``[min_damping, max_damping]`` (``semi_active``) or ignored
+    (``passive``). Values beyond ±1 are clipped by the server; NaN/inf raise
+    :class:`~halfcar_gym.errors.InvalidActionError`.
+
+    **Reward**: ``-J(t)`` of MODEL.md §6 (1 = the linear passive car on average).
+
+    **Episode end**: truncated after ``sim.duration`` (``max_episode_steps`` control steps);
+    terminated when the car diverges. Autoreset is gymnasium's ``NEXT_STEP`` mode: the step after
+    a terminated/truncated one ignores that car's action, resets it and returns its first
+    observation with reward 0 and both flags clear.
+
+    Args:
+        num_envs: cars in the batch.
+        config: config overrides, the TOML's sections as nested dicts
+            (``{"road": {"class": "D", "speed": 30.0}, "sim": {"duration": 5.0}}``).
+        observation: ``"paper" | "sensors" | "full"`` (shortcut for ``config["observation"]``).
+        control_mode: ``"active" | "semi_active" | "passive"`` (``config["control"]["mode"]``).
+        server: ``None`` (default) starts a private ``halfcar-env serve`` child process, found via
+            ``HALFCAR_ENV_BIN``, ``PATH`` or the workspace's ``target/``; it is stopped by
+            :meth:`close`, by garbage collection, at interpreter exit and when this process dies.
+            ``"NAME"`` attaches to a running ``halfcar-env serve --name NAME``.
+        copy: ``True`` (default): observations, rewards and flags are fresh arrays the caller
+            owns. ``False``: they are zero-copy views into the server's shared memory, valid only
+            until the next ``step``/``reset``/``close`` (copy what you keep).
+        timeout: deadline of every call to the server, seconds. A dead server is reported within
+            about 0.1 s as :class:`~halfcar_gym.errors.ServerGoneError`.
+        spin: how long a call busy-polls for its response before blocking, seconds.
+        binary: path of ``halfcar-env`` for the embedded server (overrides the search).
+    """
+
+    metadata: dict[str, Any] = {"autoreset_mode": _NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        config: Optional[dict[str, Any]] = None,
+        observation: Optional[str] = None,
+        control_mode: Optional[str] = None,
+        server: Optional[str] = None,
+        copy: bool = True,
+        timeout: float = 5.0,
+        spin: float = 0.002,
+        binary: Optional[str] = None,
+        render_mode: Optional[str] = None,
+        _protocol_version: int = _wire.PROTOCOL_VERSION,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode = {render_mode!r}: the half car has no render modes")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs = {num_envs!r} is out of range: an integer >= 1")
+        self.render_mode = None
+        self.copy = bool(copy)
+        self.config = build_config(config, observation, control_mode)
+        self._backend = _Backend(int(num_envs), self.config, server, timeout, spin, binary, _protocol_version)
+        self._session: Session = self._backend.session  # type: ignore[assignment]
+        spec = self._session.spec
+        self.halfcar_spec: EnvSpec = spec
+        self.num_envs = spec.num_envs
+        self.obs_names: tuple[str, ...] = spec.obs_names
+        self.obs_scales = np.asarray(spec.obs_scales, dtype=np.float64)
+        self.max_episode_steps = spec.max_episode_steps
+        self.control_dt = spec.control_dt
+        self.metric_names: tuple[str, ...] = spec.metric_names
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (spec.obs_dim,), dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (spec.act_dim,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._act_shape = (self.num_envs, spec.act_dim)
+        self._seed_rng: Optional[np.random.Generator] = None
+        self._reset_done = False
+        self._closed = False
+
+    # --------------------------------------------------------------------------------- helpers
+    @property
+    def server_name(self) -> str:
+        """The name of the server this env's session lives on."""
+        return self._backend.name
+
+    @property
+    def server_pid(self) -> Optional[int]:
+        """The server's process id."""
+        return self._session.server_pid
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        a = actions if isinstance(actions, np.ndarray) else np.asarray(actions)
+        if a.dtype != np.float32:
+            if a.dtype.kind != "f":
+                raise ActionDtypeError(
+                    f"actions have dtype {a.dtype}: expected a floating dtype (float32, as action_space)"
+                )
+        if a.shape != self._act_shape:
+            raise InvalidActionError(
+                f"actions have shape {a.shape}: expected {self._act_shape} (num_envs, [front, rear]) in [-1, 1]"
+            )
+        return a
+
+    def _next_seed(self, seed: Optional[int]) -> int:
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed = {seed!r} is out of range: an integer >= 0")
+            self._seed_rng = np.random.default_rng(int(seed))
+            return int(seed) % _U64
+        if self._seed_rng is None:
+            self._seed_rng = np.random.default_rng()
+        return int(self._seed_rng.integers(0, 2**63))
+
+    # ------------------------------------------------------------------------------------- API
+    def reset(
+        self, *, seed: Optional[int | list[int]] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Starts a new episode in every car (car ``i`` uses the stream ``seed + i``)."""
+        if isinstance(seed, (list, tuple)):
+            if not seed:
+                seed = None
+            else:
+                s0 = int(seed[0])
+                if list(seed) != [s0 + i for i in range(len(seed))] or len(seed) != self.num_envs:
+                    raise ValueError(
+                        "a list of seeds must be [s, s+1, ..., s+num_envs-1]: car i of a batch uses the stream s + i"
+                    )
+                seed = s0
+        s = self._next_seed(seed)
+        self._np_random_seed = s
+        obs = self._session.reset(s)
+        self._reset_done = True
+        return (obs.copy() if self.copy else obs), {}
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One control period for every car; ``NEXT_STEP`` autoreset (see the class docs)."""
+        a = self._check_actions(actions)
+        obs, rew, term, trunc = self._session.step(a)
+        if self.copy:
+            return obs.copy(), rew.copy(), term.copy(), trunc.copy(), {}
+        return obs, rew, term, trunc, {}
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Per-car MODEL.md §8 metrics since the last reset (warm-up excluded): name → array."""
+        m = self._session.metrics()
+        return {k: m[:, i] for i, k in enumerate(self.metric_names)}
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._closed = True
+        self._backend.close()
+
+    def __repr__(self) -> str:
+        return f"HalfCarVectorEnv(num_envs={self.num_envs}, server={self.server_name!r})"
+
+
+class HalfCarEnv(gym.Env[np.ndarray, np.ndarray]):
+    """One half car on a ``halfcar-env serve`` server (see :class:`HalfCarVectorEnv` for the
+    observation, action, reward and arguments; here the observation is ``(obs_dim,)`` and the
+    action ``(2,)``). ``reset(seed=s)`` gives the same car as car 0 of a batch reset with ``s``.
+    After an episode ends, call ``reset``."""
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(
+        self,
+        *,
+        config: Optional[dict[str, Any]] = None,
+        observation: Optional[str] = None,
+        control_mode: Optional[str] = None,
+        server: Optional[str] = None,
+        copy: bool = True,
+        timeout: float = 5.0,
+        spin: float = 0.002,
+        binary: Optional[str] = None,
+        render_mode: Optional[str] = None,
+        _protocol_version: int = _wire.PROTOCOL_VERSION,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode = {render_mode!r}: the half car has no render modes")
+        self.render_mode = None
+        self.copy = bool(copy)
+        self.config = build_config(config, observation, control_mode)
+        self._backend = _Backend(1, self.config, server, timeout, spin, binary, _protocol_version)
+        self._session: Session = self._backend.session  # type: ignore[assignment]
+        spec = self._session.spec
+        self.halfcar_spec: EnvSpec = spec
+        self.obs_names: tuple[str, ...] = spec.obs_names
+        self.obs_scales = np.asarray(spec.obs_scales, dtype=np.float64)
+        self.max_episode_steps = spec.max_episode_steps
+        self.control_dt = spec.control_dt
+        self.metric_names: tuple[str, ...] = spec.metric_names
+        self.observation_space = spaces.Box(-np.inf, np.inf, (spec.obs_dim,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (spec.act_dim,), dtype=np.float32)
+        self._act_shape = (spec.act_dim,)
+
+    @property
+    def server_name(self) -> str:
+        return self._backend.name
+
+    @property
+    def server_pid(self) -> Optional[int]:
+        return self._session.server_pid
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed = {seed!r} is out of range: an integer >= 0")
+        super().reset(seed=seed)
+        s = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63))
+        obs = self._session.reset(s)[0]
+        return (obs.copy() if self.copy else obs), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        a = action if isinstance(action, np.ndarray) else np.asarray(action)
+        if a.dtype != np.float32 and a.dtype.kind != "f":
+            raise ActionDtypeError(f"action has dtype {a.dtype}: expected a floating dtype (float32, as action_space)")
+        if a.shape != self._act_shape:
+            raise InvalidActionError(f"action has shape {a.shape}: expected {self._act_shape} ([front, rear] in [-1, 1])")
+        obs, rew, term, trunc = self._session.step(a)
+        o = obs[0].copy() if self.copy else obs[0]
+        return o, float(rew[0]), bool(term[0]), bool(trunc[0]), {}
+
+    def metrics(self) -> dict[str, float]:
+        """MODEL.md §8 metrics of the car since the last reset (warm-up excluded)."""
+        m = self._session.metrics()
+        return {k: float(m[0, i]) for i, k in enumerate(self.metric_names)}
+
+    def close(self) -> None:
+        self._backend.close()
+        super().close()
+
+
+__all__ = ["HalfCarEnv", "HalfCarVectorEnv", "HalfCarError", "build_config"]

@@ -27,6 +27,8 @@ OBSERVATION_PRESETS = ("paper", "sensors", "full")
 CONTROL_MODES = ("active", "semi_active", "passive")
 
 _U64 = 1 << 64
+#: Observation bound: finite (gymnasium warns about infinite Box bounds), i.e. float32 max.
+_OBS_MAX = float(np.finfo(np.float32).max)
 
 
 def build_config(
@@ -174,7 +176,7 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
         self.max_episode_steps = spec.max_episode_steps
         self.control_dt = spec.control_dt
         self.metric_names: tuple[str, ...] = spec.metric_names
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (spec.obs_dim,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-_OBS_MAX, _OBS_MAX, (spec.obs_dim,), dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (spec.act_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -295,7 +297,7 @@ class HalfCarEnv(gym.Env[np.ndarray, np.ndarray]):
         self.max_episode_steps = spec.max_episode_steps
         self.control_dt = spec.control_dt
         self.metric_names: tuple[str, ...] = spec.metric_names
-        self.observation_space = spaces.Box(-np.inf, np.inf, (spec.obs_dim,), dtype=np.float32)
+        self.observation_space = spaces.Box(-_OBS_MAX, _OBS_MAX, (spec.obs_dim,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (spec.act_dim,), dtype=np.float32)
         self._act_shape = (spec.act_dim,)
 

@@ -113,6 +113,9 @@ class Session:
         self.name = name
         self._timeout_ns = int(timeout * 1e9)
         self._spin_ns = int(max(spin, 0.0) * 1e9)
+        # busy-poll without yielding this long: a yield here costs tens of µs on a loaded VM and
+        # pushes the server out of its own pure-spin phase (then every round trip stays slow)
+        self._pure_spin_ns = 50_000
         self._alive_extra = alive
         self._version = protocol_version
         self._closed = True
@@ -162,6 +165,8 @@ class Session:
             )
             self._svc = svc
             self._client = svc.client_builder().initial_max_slice_len(max(self.request_len, 1)).create()
+            # the raw binding, without the typing checks of the Python wrapper (hot path)
+            self._loan = getattr(self._client, "__loan_slice_uninit", self._client.loan_slice_uninit)
             wake = self._node.service_builder(iox2.ServiceName.new(reply["wake_service"])).event().open()
             self._wake_svc = wake
             self._listener = wake.listener_builder().create()
@@ -297,7 +302,7 @@ class Session:
         now = time.monotonic_ns()
         spin_until = now + self._spin_ns
         try:
-            req = self._client.loan_slice_uninit(k)
+            req = self._loan(k)
             if k:
                 np.copyto(self._view(req.payload_ptr, k), payload.reshape(-1), casting="same_kind")
             h = w.RequestHeader.from_address(req.user_header_ptr)
@@ -307,7 +312,8 @@ class Session:
             h.seed = seed
             h.seq = self._seq
             h.spin_until_ns = spin_until
-            pending = req.assume_init().send()
+            init = getattr(req, "__assume_init", None)
+            pending = (init() if init is not None else req.assume_init()).send()
             if now + w.NOTIFY_MARGIN_NS >= self._server_spin_until:
                 self._notifier.notify()
         except HalfCarError:
@@ -333,7 +339,7 @@ class Session:
 
     def _wait(self, pending: Any, t0: int, op: int) -> Any:
         spin_end = t0 + self._spin_ns
-        pure = t0 + 20_000
+        pure = t0 + self._pure_spin_ns
         deadline = t0 + self._timeout_ns
         next_check = spin_end
         mono = time.monotonic_ns

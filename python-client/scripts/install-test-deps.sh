@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Creates (or reuses) the Python test environment of python-client and installs the package with
+# its test extra (pytest, stable-baselines3 and so torch).
+#
+#   python-client/scripts/install-test-deps.sh      # prints the venv's python at the end
+#
+# The venv lives at $HALFCAR_VENV (default: python-client/.venv, git-ignored). pip's cache
+# (~/.cache/pip) makes repeated runs fast. Only PyPI is used: PyPI's torch wheel for Linux
+# pulls the CUDA runtime wheels (nvidia-*, about 5 GB installed, ~1.5-5 min here); the tests
+# run torch on the CPU.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="${HALFCAR_VENV:-$here/.venv}"
+python="${PYTHON:-python3}"
+if [ ! -x "$venv/bin/python" ]; then
+    "$python" -m venv "$venv"
+fi
+"$venv/bin/python" -m pip install --quiet --upgrade pip
+"$venv/bin/python" -m pip install --quiet -e "$here[test]"
+"$venv/bin/python" -c 'import halfcar_gym, iceoryx2, gymnasium, stable_baselines3, torch; print("halfcar_gym", halfcar_gym.__version__, "gymnasium", gymnasium.__version__, "sb3", stable_baselines3.__version__, "torch", torch.__version__)' >&2
+echo "$venv/bin/python"

@@ -1,0 +1,97 @@
+"""The Python env equals the Rust in-process env bit for bit.
+
+`halfcar-env` has no raw-observation dump command, so the Rust side is `halfcar-env simulate
+--json --env local` (an in-process `BatchEnv`): one episode with a constant action, summarised by
+MODEL.md §8 metrics. The Python env runs the same episode over shared memory, fetches the per-car
+metrics and summarises them with the same arithmetic in the same order: every number must be equal
+to the last bit (the metrics integrate every physics step of every car, so any difference in any
+observation-producing state would show).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import numpy as np
+import pytest
+
+from halfcar_gym import HalfCarVectorEnv
+
+
+def rust_simulate(binary: str, cars: int, seed: int, action: tuple[float, float], sets: list[str]) -> dict:
+    args = [binary, "simulate", "--json", "--env", "local", "--cars", str(cars), "--seed", str(seed)]
+    args += ["--action", f"{action[0]},{action[1]}"]
+    for s in sets:
+        args += ["--set", s]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=120, check=True).stdout
+    return json.loads(out)
+
+
+def summary(m: dict[str, np.ndarray]) -> dict[str, float]:
+    """`halfcar_env::summary::Summary::from_metrics`, same operations in the same order."""
+
+    def qmean(k: str) -> float:
+        s = -0.0
+        for v in m[k].tolist():
+            s += v * v
+        return math.sqrt(s / len(m[k]))
+
+    def mean(k: str) -> float:
+        s = -0.0
+        for v in m[k].tolist():
+            s += v
+        return s / len(m[k])
+
+    def mx(k: str) -> float:
+        r = 0.0
+        for v in m[k].tolist():
+            r = max(r, v)
+        return r
+
+    out = {k: qmean(k) for k in (
+        "body_acc_rms", "pitch_acc_rms", "passenger_acc_rms", "front_travel_rms", "rear_travel_rms",
+        "front_tyre_load_rms", "rear_tyre_load_rms", "passenger_acc_weighted_rms", "front_force_rms",
+        "rear_force_rms",
+    )}
+    for k in ("tyre_liftoff_fraction", "J", "front_stepper_angle_deg", "rear_stepper_angle_deg"):
+        out[k] = mean(k)
+    out["peak_force"] = mx("peak_force")
+    return out
+
+
+CASES = [
+    (6, 5, (0.3, -0.2), {"sim": {"duration": 0.5, "warmup": 0.1}}, ["sim.duration=0.5", "sim.warmup=0.1"]),
+    (
+        3,
+        123,
+        (-0.7, 0.9),
+        {"observation": "full", "road": {"class": "D", "rear": "delayed"}, "sim": {"duration": 0.4, "warmup": 0.0, "substeps": 4}},
+        ['observation="full"', 'road.class="D"', 'road.rear="delayed"', "sim.duration=0.4", "sim.warmup=0.0", "sim.substeps=4"],
+    ),
+    (
+        2,
+        9,
+        (0.5, -1.0),
+        {"control": {"mode": "semi_active"}, "sim": {"duration": 0.3, "warmup": 0.05}},
+        ['control.mode="semi_active"', "sim.duration=0.3", "sim.warmup=0.05"],
+    ),
+]
+
+
+@pytest.mark.parametrize("cars,seed,action,config,sets", CASES)
+def test_python_env_equals_rust_in_process_env(binary: str, cars, seed, action, config, sets) -> None:
+    rust = rust_simulate(binary, cars, seed, action, sets)
+    env = HalfCarVectorEnv(cars, config=config)
+    try:
+        env.reset(seed=seed)
+        a = np.tile(np.asarray(action, np.float32), (cars, 1))
+        for _ in range(env.max_episode_steps):
+            env.step(a)
+        py = summary(env.metrics())
+    finally:
+        env.close()
+    assert rust["cars"] == cars
+    for k, v in py.items():
+        assert v == rust[k], f"{k}: python {v!r} != rust {rust[k]!r}"

@@ -22,8 +22,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from halfcar_gym import HalfCarVectorEnv, find_binary  # noqa: E402
-from pure_python_env import PurePythonHalfCar  # noqa: E402
+from pure_python_env import PurePythonHalfCar
+
+from halfcar_gym import HalfCarVectorEnv, find_binary
 
 
 def measure(step, n: int, seconds: float, warmup: int = 200) -> dict[str, float]:
@@ -42,8 +43,12 @@ def measure(step, n: int, seconds: float, warmup: int = 200) -> dict[str, float]
             break
     total = (clock() - t0) / 1e9
     arr = np.array(lat) / 1e3
-    return {"median_us": float(np.median(arr)), "p99_us": float(np.percentile(arr, 99)),
-            "car_steps_per_s": n * len(lat) / total, "steps": len(lat)}
+    return {
+        "median_us": float(np.median(arr)),
+        "p99_us": float(np.percentile(arr, 99)),
+        "car_steps_per_s": n * len(lat) / total,
+        "steps": len(lat),
+    }
 
 
 def bench_python(n: int, copy: bool, seconds: float) -> dict[str, float]:
@@ -67,8 +72,17 @@ def bench_sync(n: int, seconds: float) -> dict[str, float]:
 
 
 def bench_rust(cars: list[int], seconds: float) -> dict[tuple[int, str], dict[str, float]]:
-    cmd = [find_binary(), "bench-ipc", "--json", "--rounds", "1", "--seconds", str(seconds),
-           "--cars", ",".join(map(str, cars))]
+    cmd = [
+        find_binary(),
+        "bench-ipc",
+        "--json",
+        "--rounds",
+        "1",
+        "--seconds",
+        str(seconds),
+        "--cars",
+        ",".join(map(str, cars)),
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600).stdout
     rows = {}
     for line in out.splitlines():
@@ -101,15 +115,26 @@ def main() -> None:
         for label, r in res.items():
             if r is None:
                 continue
-            rows.append((n, label, r, r["car_steps_per_s"] / local["car_steps_per_s"],
-                         r["car_steps_per_s"] / sync["car_steps_per_s"]))
-    print(f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"Python {platform.python_version()}; {args.seconds} s per row; actions all zero (policy excluded)\n")
+            rows.append(
+                (
+                    n,
+                    label,
+                    r,
+                    r["car_steps_per_s"] / local["car_steps_per_s"],
+                    r["car_steps_per_s"] / sync["car_steps_per_s"],
+                )
+            )
+    print(
+        f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"Python {platform.python_version()}; {args.seconds} s per row; actions all zero (policy excluded)\n"
+    )
     print("| N | env | median step µs | p99 step µs | car-steps/s | vs Rust in-process | vs SyncVectorEnv |")
     print("|---:|---|---:|---:|---:|---:|---:|")
     for n, label, r, vr, vs in rows:
-        print(f"| {n} | {label} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {r['car_steps_per_s']:.3g} | "
-              f"{100 * vr:.1f} % | {vs:.0f}× |")
+        print(
+            f"| {n} | {label} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {r['car_steps_per_s']:.3g} | "
+            f"{100 * vr:.1f} % | {vs:.0f}× |"
+        )
         if args.json:
             print(json.dumps({"cars": n, "env": label, **r}), file=sys.stderr)
     print()

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import random
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -26,8 +26,15 @@ F0 = N00 * V
 PHI = math.exp(-2 * math.pi * F0 * DT)
 SIGMA = math.sqrt(math.pi * GQ * N0 * N0 * V / (2 * F0))
 NOISE = SIGMA * math.sqrt(1 - PHI * PHI)
-MS = (0.8885404130279044, 0.5766864240884585, 0.5654628376649546, 0.00011738452231995907,
-      9.878782235488898e-05, 632196.0835882407, 681946.5189833095)
+MS = (
+    0.8885404130279044,
+    0.5766864240884585,
+    0.5654628376649546,
+    0.00011738452231995907,
+    9.878782235488898e-05,
+    632196.0835882407,
+    681946.5189833095,
+)
 MULT = (0.2 / MS[0], 0.2 / MS[1], 0.2 / MS[2], 0.1 / MS[3], 0.1 / MS[4], 0.1 / MS[5], 0.1 / MS[6])
 SCALES = (0.9426, 0.7594, 0.7520, 0.010834, 0.009939, 0.23799, 0.23842, 0.085567, 0.097708)
 STEPS = 10_000
@@ -42,8 +49,22 @@ def deriv(x: list[float], qf: float, qr: float, uf: float, ur: float) -> tuple[l
     fr = K_R * (zb - B * th - zur) + (C_EXT if vr > 0 else C_COMP) * vr - ur
     ftf = K_TF * (zuf - qf)
     ftr = K_TR * (zur - qr)
-    return [vp, vb, w, vuf, vur, -fs / M_P, (fs - ff - fr) / M_B, (E * fs - A * ff + B * fr) / I_P,
-            (ff - ftf) / M_UF, (fr - ftr) / M_UR], ftf, ftr
+    return (
+        [
+            vp,
+            vb,
+            w,
+            vuf,
+            vur,
+            -fs / M_P,
+            (fs - ff - fr) / M_B,
+            (E * fs - A * ff + B * fr) / I_P,
+            (ff - ftf) / M_UF,
+            (fr - ftr) / M_UR,
+        ],
+        ftf,
+        ftr,
+    )
 
 
 class PurePythonHalfCar(gym.Env):
@@ -56,11 +77,20 @@ class PurePythonHalfCar(gym.Env):
 
     def _obs(self, acc: list[float]) -> np.ndarray:
         x = self.x
-        v = (acc[6], acc[7], acc[5], x[1] + A * x[2] - x[3], x[1] - B * x[2] - x[4],
-             x[6] + A * x[7] - x[8], x[6] - B * x[7] - x[9], x[6] + A * x[7], x[6] - B * x[7])
+        v = (
+            acc[6],
+            acc[7],
+            acc[5],
+            x[1] + A * x[2] - x[3],
+            x[1] - B * x[2] - x[4],
+            x[6] + A * x[7] - x[8],
+            x[6] - B * x[7] - x[9],
+            x[6] + A * x[7],
+            x[6] - B * x[7],
+        )
         return np.array([v[i] / SCALES[i] for i in range(9)], dtype=np.float32)
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
             self._rng.seed(seed)

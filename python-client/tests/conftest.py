@@ -8,8 +8,8 @@ import os
 import re
 import subprocess
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import iceoryx2 as iox2
 import pytest

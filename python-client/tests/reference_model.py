@@ -42,7 +42,8 @@ def derivatives(x: np.ndarray, qf: np.ndarray, qr: np.ndarray, u: np.ndarray) ->
     ftf = K_TF * (zuf - qf)
     ftr = K_TR * (zur - qr)
     acc = np.stack(
-        [-fs / M_P, (fs - ff - fr) / M_B, (E * fs - A * ff + B * fr) / I_P, (ff - ftf) / M_UF, (fr - ftr) / M_UR], axis=1
+        [-fs / M_P, (fs - ff - fr) / M_B, (E * fs - A * ff + B * fr) / I_P, (ff - ftf) / M_UF, (fr - ftr) / M_UR],
+        axis=1,
     )
     return np.concatenate([x[:, 5:], acc], axis=1), np.stack([ftf, ftr], axis=1)
 

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import ServerProc, cleanup_dead_nodes
 
 from halfcar_gym import (
     ActionDtypeError,
@@ -21,8 +22,6 @@ from halfcar_gym import (
     VersionMismatchError,
 )
 from halfcar_gym._server import unique_name
-
-from conftest import ServerProc, cleanup_dead_nodes
 
 
 @pytest.fixture(scope="module")

@@ -31,7 +31,9 @@ def test_make_spaces_and_presets(observation: str, dim: int) -> None:
     try:
         u = env.unwrapped
         assert isinstance(u, HalfCarEnv)
-        assert env.observation_space == gym.spaces.Box(-np.finfo(np.float32).max, np.finfo(np.float32).max, (dim,), np.float32)
+        assert env.observation_space == gym.spaces.Box(
+            -np.finfo(np.float32).max, np.finfo(np.float32).max, (dim,), np.float32
+        )
         assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         assert len(u.obs_names) == dim and u.obs_scales.shape == (dim,) and np.all(u.obs_scales > 0)
         assert u.max_episode_steps == 200

@@ -13,11 +13,10 @@ import threading
 import time
 
 import numpy as np
+from conftest import cleanup_dead_nodes
 
 from halfcar_gym import HalfCarEnv, HalfCarVectorEnv
 from halfcar_gym._client import pid_alive
-
-from conftest import cleanup_dead_nodes
 
 
 def wait_dead(pid: int, timeout: float = 3.0) -> bool:

@@ -7,10 +7,9 @@ same action over the road samples the env reports, and compares the next state a
 from __future__ import annotations
 
 import numpy as np
+from reference_model import F_MAX, cost, rk4
 
 from halfcar_gym import HalfCarVectorEnv
-
-from reference_model import F_MAX, cost, rk4
 
 
 def test_env_agrees_with_numpy_reference() -> None:

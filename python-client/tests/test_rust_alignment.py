@@ -50,11 +50,21 @@ def summary(m: dict[str, np.ndarray]) -> dict[str, float]:
             r = max(r, v)
         return r
 
-    out = {k: qmean(k) for k in (
-        "body_acc_rms", "pitch_acc_rms", "passenger_acc_rms", "front_travel_rms", "rear_travel_rms",
-        "front_tyre_load_rms", "rear_tyre_load_rms", "passenger_acc_weighted_rms", "front_force_rms",
-        "rear_force_rms",
-    )}
+    out = {
+        k: qmean(k)
+        for k in (
+            "body_acc_rms",
+            "pitch_acc_rms",
+            "passenger_acc_rms",
+            "front_travel_rms",
+            "rear_travel_rms",
+            "front_tyre_load_rms",
+            "rear_tyre_load_rms",
+            "passenger_acc_weighted_rms",
+            "front_force_rms",
+            "rear_force_rms",
+        )
+    }
     for k in ("tyre_liftoff_fraction", "J", "front_stepper_angle_deg", "rear_stepper_angle_deg"):
         out[k] = mean(k)
     out["peak_force"] = mx("peak_force")
@@ -67,8 +77,19 @@ CASES = [
         3,
         123,
         (-0.7, 0.9),
-        {"observation": "full", "road": {"class": "D", "rear": "delayed"}, "sim": {"duration": 0.4, "warmup": 0.0, "substeps": 4}},
-        ['observation="full"', 'road.class="D"', 'road.rear="delayed"', "sim.duration=0.4", "sim.warmup=0.0", "sim.substeps=4"],
+        {
+            "observation": "full",
+            "road": {"class": "D", "rear": "delayed"},
+            "sim": {"duration": 0.4, "warmup": 0.0, "substeps": 4},
+        },
+        [
+            'observation="full"',
+            'road.class="D"',
+            'road.rear="delayed"',
+            "sim.duration=0.4",
+            "sim.warmup=0.0",
+            "sim.substeps=4",
+        ],
     ),
     (
         2,

@@ -7,12 +7,12 @@ import pytest
 
 sb3 = pytest.importorskip("stable_baselines3")
 
-from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.env_checker import check_env as _unused  # noqa: E402,F401
-from stable_baselines3.common.vec_env import VecMonitor  # noqa: E402
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_checker import check_env as _unused  # noqa: F401
+from stable_baselines3.common.vec_env import VecMonitor
 
-from halfcar_gym import HalfCarVectorEnv  # noqa: E402
-from halfcar_gym.sb3 import HalfCarVecEnv  # noqa: E402
+from halfcar_gym import HalfCarVectorEnv
+from halfcar_gym.sb3 import HalfCarVecEnv
 
 # 10 ms control period, 1 s episodes: 100 steps per episode
 CONFIG = {"sim": {"duration": 1.0, "warmup": 0.0, "substeps": 10}}
@@ -67,7 +67,15 @@ def test_ppo_learns_on_the_vecenv() -> None:
         rng = np.random.default_rng(0)
         random_score = mean_reward(eval_env, lambda o: rng.uniform(-1, 1, (n, 2)).astype(np.float32))
         model = PPO(
-            "MlpPolicy", venv, n_steps=64, batch_size=256, n_epochs=5, learning_rate=1e-3, seed=0, device="cpu", verbose=0
+            "MlpPolicy",
+            venv,
+            n_steps=64,
+            batch_size=256,
+            n_epochs=5,
+            learning_rate=1e-3,
+            seed=0,
+            device="cpu",
+            verbose=0,
         )
         before = mean_reward(eval_env, lambda o: model.predict(o, deterministic=False)[0])
         model.learn(total_timesteps=6144)

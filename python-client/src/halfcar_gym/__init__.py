@@ -43,19 +43,17 @@ if ENV_ID not in _gym.registry:
     )
 
 __all__ = [
-    "ENV_ID",
     "CONTROL_MODES",
+    "ENV_ID",
     "OBSERVATION_PRESETS",
-    "EnvSpec",
-    "HalfCarEnv",
-    "HalfCarVectorEnv",
-    "find_binary",
-    "server_info",
     "ActionDtypeError",
     "BinaryNotFoundError",
     "ConfigError",
+    "EnvSpec",
+    "HalfCarEnv",
     "HalfCarError",
     "HalfCarTimeoutError",
+    "HalfCarVectorEnv",
     "InvalidActionError",
     "NotResetError",
     "ProtocolError",
@@ -63,4 +61,6 @@ __all__ = [
     "ServerGoneError",
     "ServerNotFoundError",
     "VersionMismatchError",
+    "find_binary",
+    "server_info",
 ]

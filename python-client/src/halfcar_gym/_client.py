@@ -10,8 +10,9 @@ import ctypes
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Optional
+from typing import Any
 
 import iceoryx2 as iox2
 import numpy as np
@@ -64,7 +65,7 @@ def pid_alive(pid: int) -> bool:
     return state not in (b"Z", b"X", b"x")
 
 
-def _gone_message(name: str, pid: Optional[int]) -> str:
+def _gone_message(name: str, pid: int | None) -> str:
     p = f" (pid {pid})" if pid else ""
     return (
         f"server `{name}`{p} is gone: its process died or stopped serving; "
@@ -99,11 +100,11 @@ class Session:
         self,
         name: str,
         num_envs: int,
-        config: Optional[dict[str, Any]],
+        config: dict[str, Any] | None,
         *,
         timeout: float = 5.0,
         spin: float = 0.002,
-        alive: Optional[Callable[[], bool]] = None,
+        alive: Callable[[], bool] | None = None,
         protocol_version: int = w.PROTOCOL_VERSION,
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
@@ -124,7 +125,7 @@ class Session:
         self._views: dict[tuple[int, int], np.ndarray] = {}
         self._server_spin_until = 0
         self._seq = 0
-        self.server_pid: Optional[int] = None
+        self.server_pid: int | None = None
         self._node = _new_node()
         reply = self._control({"op": "open", "version": protocol_version, "num_envs": int(num_envs), "config": config})
         if reply.get("ok") is not True:
@@ -289,7 +290,7 @@ class Session:
             self._views[key] = v
         return v
 
-    def call(self, op: int, seed: int = 0, payload: Optional[np.ndarray] = None) -> tuple[Any, np.ndarray]:
+    def call(self, op: int, seed: int = 0, payload: np.ndarray | None = None) -> tuple[Any, np.ndarray]:
         """One round trip; returns ``(response, view)``. The response stays alive (and the view
         valid) until the next call or :meth:`release`."""
         if self._gone:

@@ -25,8 +25,9 @@ import sys
 import threading
 import time
 import weakref
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 from .errors import BinaryNotFoundError, HalfCarError
 
@@ -48,13 +49,18 @@ def unique_name(prefix: str = "pyenv") -> str:
 
 
 def _candidates() -> list[Path]:
+    """``target/{release,debug}/halfcar-env`` of the workspace holding this package (an editable
+    install) or the current directory."""
     out: list[Path] = []
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / "Cargo.toml").is_file() and (parent / "env").is_dir():
-            target = Path(os.environ.get("CARGO_TARGET_DIR", parent / "target"))
-            out += [target / "release" / "halfcar-env", target / "debug" / "halfcar-env"]
-            break
+    if os.environ.get("CARGO_TARGET_DIR"):
+        t = Path(os.environ["CARGO_TARGET_DIR"])
+        out += [t / "release" / "halfcar-env", t / "debug" / "halfcar-env"]
+    for start in (Path(__file__).resolve(), Path.cwd().resolve() / "x"):
+        for parent in start.parents:
+            if (parent / "Cargo.toml").is_file() and (parent / "env").is_dir():
+                target = parent / "target"
+                out += [target / "release" / "halfcar-env", target / "debug" / "halfcar-env"]
+                break
     return out
 
 
@@ -92,7 +98,7 @@ class _Spawner:
     """A long-lived daemon thread that forks children for callers on other threads."""
 
     def __init__(self) -> None:
-        self._q: "queue.Queue[tuple[Callable[[], Any], queue.Queue[Any]]]" = queue.Queue()
+        self._q: queue.Queue[tuple[Callable[[], Any], queue.Queue[Any]]] = queue.Queue()
         self._t = threading.Thread(target=self._run, name="halfcar-spawner", daemon=True)
         self._t.start()
 
@@ -105,7 +111,7 @@ class _Spawner:
                 out.put((False, e))
 
     def call(self, fn: Callable[[], Any]) -> Any:
-        out: "queue.Queue[Any]" = queue.Queue()
+        out: queue.Queue[Any] = queue.Queue()
         self._q.put((fn, out))
         ok, v = out.get(timeout=30)
         if ok:
@@ -113,7 +119,7 @@ class _Spawner:
         raise v
 
 
-_spawner: Optional[_Spawner] = None
+_spawner: _Spawner | None = None
 _spawner_lock = threading.Lock()
 
 
@@ -160,8 +166,8 @@ class EmbeddedServer:
         self,
         num_envs: int,
         *,
-        binary: Optional[str] = None,
-        name: Optional[str] = None,
+        binary: str | None = None,
+        name: str | None = None,
         startup_timeout: float = 10.0,
         extra_args: tuple[str, ...] = (),
     ) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy as _copy
 import weakref
-from typing import Any, Optional, SupportsFloat
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -32,8 +32,8 @@ _OBS_MAX = float(np.finfo(np.float32).max)
 
 
 def build_config(
-    config: Optional[dict[str, Any]], observation: Optional[str], control_mode: Optional[str]
-) -> Optional[dict[str, Any]]:
+    config: dict[str, Any] | None, observation: str | None, control_mode: str | None
+) -> dict[str, Any] | None:
     """Merges the ``observation`` and ``control_mode`` shortcuts into a TOML-shaped config dict.
     ``None`` (nothing given) lets the server use its own config."""
     if config is not None and not isinstance(config, dict):
@@ -52,7 +52,7 @@ def build_config(
     return cfg or None
 
 
-def _close_backend(session: Optional[Session], server: Optional[EmbeddedServer]) -> None:
+def _close_backend(session: Session | None, server: EmbeddedServer | None) -> None:
     try:
         if session is not None:
             session.close()
@@ -67,15 +67,15 @@ class _Backend:
     def __init__(
         self,
         num_envs: int,
-        config: Optional[dict[str, Any]],
-        server: Optional[str],
+        config: dict[str, Any] | None,
+        server: str | None,
         timeout: float,
         spin: float,
-        binary: Optional[str],
+        binary: str | None,
         protocol_version: int,
     ) -> None:
-        self.embedded: Optional[EmbeddedServer] = None
-        self.session: Optional[Session] = None
+        self.embedded: EmbeddedServer | None = None
+        self.session: Session | None = None
         if server is None:
             self.embedded = EmbeddedServer(num_envs, binary=binary)
             name = self.embedded.name
@@ -148,15 +148,15 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
         self,
         num_envs: int = 1,
         *,
-        config: Optional[dict[str, Any]] = None,
-        observation: Optional[str] = None,
-        control_mode: Optional[str] = None,
-        server: Optional[str] = None,
+        config: dict[str, Any] | None = None,
+        observation: str | None = None,
+        control_mode: str | None = None,
+        server: str | None = None,
         copy: bool = True,
         timeout: float = 5.0,
         spin: float = 0.002,
-        binary: Optional[str] = None,
-        render_mode: Optional[str] = None,
+        binary: str | None = None,
+        render_mode: str | None = None,
         _protocol_version: int = _wire.PROTOCOL_VERSION,
     ) -> None:
         if render_mode is not None:
@@ -181,7 +181,7 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._act_shape = (self.num_envs, spec.act_dim)
-        self._seed_rng: Optional[np.random.Generator] = None
+        self._seed_rng: np.random.Generator | None = None
         self._reset_done = False
         self._closed = False
 
@@ -192,7 +192,7 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
         return self._backend.name
 
     @property
-    def server_pid(self) -> Optional[int]:
+    def server_pid(self) -> int | None:
         """The server's process id."""
         return self._session.server_pid
 
@@ -209,7 +209,7 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
             )
         return a
 
-    def _next_seed(self, seed: Optional[int]) -> int:
+    def _next_seed(self, seed: int | None) -> int:
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ValueError(f"seed = {seed!r} is out of range: an integer >= 0")
@@ -221,7 +221,7 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
 
     # ------------------------------------------------------------------------------------- API
     def reset(
-        self, *, seed: Optional[int | list[int]] = None, options: Optional[dict[str, Any]] = None
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Starts a new episode in every car (car ``i`` uses the stream ``seed + i``)."""
         if isinstance(seed, (list, tuple)):
@@ -272,15 +272,15 @@ class HalfCarEnv(gym.Env[np.ndarray, np.ndarray]):
     def __init__(
         self,
         *,
-        config: Optional[dict[str, Any]] = None,
-        observation: Optional[str] = None,
-        control_mode: Optional[str] = None,
-        server: Optional[str] = None,
+        config: dict[str, Any] | None = None,
+        observation: str | None = None,
+        control_mode: str | None = None,
+        server: str | None = None,
         copy: bool = True,
         timeout: float = 5.0,
         spin: float = 0.002,
-        binary: Optional[str] = None,
-        render_mode: Optional[str] = None,
+        binary: str | None = None,
+        render_mode: str | None = None,
         _protocol_version: int = _wire.PROTOCOL_VERSION,
     ) -> None:
         if render_mode is not None:
@@ -306,11 +306,11 @@ class HalfCarEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._backend.name
 
     @property
-    def server_pid(self) -> Optional[int]:
+    def server_pid(self) -> int | None:
         return self._session.server_pid
 
     def reset(
-        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed = {seed!r} is out of range: an integer >= 0")
@@ -324,7 +324,9 @@ class HalfCarEnv(gym.Env[np.ndarray, np.ndarray]):
         if a.dtype != np.float32 and a.dtype.kind != "f":
             raise ActionDtypeError(f"action has dtype {a.dtype}: expected a floating dtype (float32, as action_space)")
         if a.shape != self._act_shape:
-            raise InvalidActionError(f"action has shape {a.shape}: expected {self._act_shape} ([front, rear] in [-1, 1])")
+            raise InvalidActionError(
+                f"action has shape {a.shape}: expected {self._act_shape} ([front, rear] in [-1, 1])"
+            )
         obs, rew, term, trunc = self._session.step(a)
         o = obs[0].copy() if self.copy else obs[0]
         return o, float(rew[0]), bool(term[0]), bool(trunc[0]), {}
@@ -339,4 +341,4 @@ class HalfCarEnv(gym.Env[np.ndarray, np.ndarray]):
         super().close()
 
 
-__all__ = ["HalfCarEnv", "HalfCarVectorEnv", "HalfCarError", "build_config"]
+__all__ = ["HalfCarEnv", "HalfCarError", "HalfCarVectorEnv", "build_config"]

@@ -14,7 +14,8 @@ after its episode ended (gymnasium ``NEXT_STEP``), so this adapter sends that st
 
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
@@ -29,7 +30,7 @@ class HalfCarVecEnv(VecEnv):
         kwargs.setdefault("copy", True)
         self.venv = HalfCarVectorEnv(num_envs, **kwargs)
         super().__init__(self.venv.num_envs, self.venv.single_observation_space, self.venv.single_action_space)
-        self._actions: Optional[np.ndarray] = None
+        self._actions: np.ndarray | None = None
         self.render_mode = None
 
     # -- VecEnv API -------------------------------------------------------------------------
@@ -86,14 +87,16 @@ class HalfCarVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self.venv, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         r = getattr(self.venv, method_name)(*method_args, **method_kwargs)
         return [r for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
-    def get_images(self) -> Sequence[Optional[np.ndarray]]:
+    def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
 
     def _get_indices(self, indices: VecEnvIndices) -> Sequence[int]:

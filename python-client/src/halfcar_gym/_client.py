@@ -114,9 +114,10 @@ class Session:
         self.name = name
         self._timeout_ns = int(timeout * 1e9)
         self._spin_ns = int(max(spin, 0.0) * 1e9)
-        # busy-poll without yielding this long: a yield here costs tens of µs on a loaded VM and
-        # pushes the server out of its own pure-spin phase (then every round trip stays slow)
-        self._pure_spin_ns = 50_000
+        # busy-poll without yielding only this long, then yield between polls: a small batch is
+        # answered within it on an idle machine, while on a loaded one (the server's thread may
+        # share our CPU) yielding early lets the server run (measured: 41 µs vs 55 µs at 20 µs)
+        self._pure_spin_ns = 5_000
         self._alive_extra = alive
         self._version = protocol_version
         self._closed = True

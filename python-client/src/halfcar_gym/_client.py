@@ -124,6 +124,8 @@ class Session:
         self._gone = False
         self._held: list[Any] = []
         self._views: dict[tuple[int, int], np.ndarray] = {}
+        # ctypes header views by address (request and response headers live at distinct addresses)
+        self._headers: dict[int, Any] = {}
         self._server_spin_until = 0
         self._seq = 0
         self.server_pid: int | None = None
@@ -306,8 +308,17 @@ class Session:
         try:
             req = self._loan(k)
             if k:
-                np.copyto(self._view(req.payload_ptr, k), payload.reshape(-1), casting="same_kind")
-            h = w.RequestHeader.from_address(req.user_header_ptr)
+                dst = self._view(req.payload_ptr, k)
+                if payload.ndim == 2 and payload.dtype == np.float32:
+                    dst.reshape(payload.shape)[...] = payload
+                else:
+                    np.copyto(dst, payload.reshape(-1), casting="same_kind")
+            hp = req.user_header_ptr
+            h = self._headers.get(hp)
+            if h is None:
+                if len(self._headers) > 64:
+                    self._headers.clear()
+                h = self._headers[hp] = w.RequestHeader.from_address(hp)
             h.version = self._version
             h.op = op
             h.session = self.session
@@ -330,7 +341,10 @@ class Session:
             resp = self._wait(pending, now, op)
         self._held.append(pending)
         self._held.append(resp)
-        rh = w.ResponseHeader.from_address(resp.user_header_ptr)
+        rp = resp.user_header_ptr
+        rh = self._headers.get(rp)
+        if rh is None:
+            rh = self._headers[rp] = w.ResponseHeader.from_address(rp)
         self._server_spin_until = rh.spin_until_ns
         if rh.status != w.OK:
             st, d0, d1, ver = rh.status, rh.detail0, rh.detail1, rh.version
@@ -437,6 +451,7 @@ class Session:
         self.release()
         self._closed = True
         self._views.clear()
+        self._headers.clear()
         for attr in ("_client", "_listener", "_notifier"):
             port = getattr(self, attr, None)
             if port is not None:

@@ -17,6 +17,7 @@ pub mod model;
 pub mod params;
 pub mod rng;
 pub mod road;
+pub mod server;
 pub mod summary;
 #[doc(hidden)]
 pub mod testdata;

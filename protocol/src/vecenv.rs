@@ -137,6 +137,17 @@ pub enum EnvError {
     /// The server does not know the session.
     #[error("unknown session {0}")]
     UnknownSession(u64),
+    /// No server of that name runs (its control service does not exist or has no live server).
+    #[error("server `{name}` not found: no live server offers the service `{service}` (start it with `halfcar-env serve --name {name}`)")]
+    ServerNotFound {
+        /// The server name looked for.
+        name: String,
+        /// The control service looked for.
+        service: String,
+    },
+    /// The server refused a new session (it hosts its maximum number of sessions).
+    #[error("{0}")]
+    ServerBusy(String),
     /// Anything else the implementation reports.
     #[error("{0}")]
     Other(String),

@@ -1,13 +1,21 @@
 //! `halfcar-env`: run the half-car environment.
 //!
 //! * `simulate`: one episode of the passive car (or a constant action) over N cars; prints the
-//!   MODEL.md §8 metrics as a table or JSON.
+//!   MODEL.md §8 metrics as a table or JSON; `--env ipc:NAME` runs it through a server.
+//! * `serve`: host env sessions for other processes over iceoryx2 shared memory
+//!   (`halfcar_protocol::wire`, `protocol/WIRE.md`).
+//! * `bench-ipc`: lockstep round trip and throughput over shared memory versus in-process.
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use halfcar_env::summary::{run_constant_action, Summary};
 use halfcar_env::{params::ControlMode, BatchEnv, Config};
+use halfcar_protocol::{RemoteEnv, RemoteEnvOptions, ServerOptions, VecEnv};
 use std::path::PathBuf;
+use std::time::Duration;
+
+#[path = "halfcar-env/bench_ipc.rs"]
+mod bench_ipc;
 
 #[derive(Parser)]
 #[command(name = "halfcar-env", version, about = "The 5-DOF half-car environment of halfcar")]
@@ -52,7 +60,51 @@ enum Cmd {
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
+        /// Where the cars run: `local` (in this process) or `ipc:NAME` (a `halfcar-env serve
+        /// --name NAME` server over shared memory; same numbers bit for bit).
+        #[arg(long, default_value = "local", value_name = "local|ipc:NAME")]
+        env: String,
+        /// Deadline of each remote call, seconds (with `--env ipc:NAME`).
+        #[arg(long, default_value_t = 5.0)]
+        timeout: f64,
     },
+    /// Serve env sessions to other processes (Rust RemoteEnv, Python client) over iceoryx2 shared
+    /// memory until SIGINT/SIGTERM. Prints one line `ready name=NAME pid=PID` when serving.
+    Serve {
+        #[command(flatten)]
+        config: ConfigArgs,
+        /// Server name: services are `halfcar/NAME/...`.
+        #[arg(long, default_value = halfcar_protocol::wire::DEFAULT_SERVER_NAME)]
+        name: String,
+        /// Sessions hosted at once.
+        #[arg(long, default_value_t = 16)]
+        max_sessions: usize,
+        /// Cars per session (sizes each session's shared memory at open).
+        #[arg(long, default_value_t = 65_536)]
+        max_cars: usize,
+        /// Busy-polling time after the last request before blocking, microseconds.
+        #[arg(long, default_value_t = 2000)]
+        spin_us: u64,
+    },
+    /// Benchmark the lockstep round trip and throughput over shared memory versus in-process
+    /// (spawns its own `serve` child process).
+    BenchIpc(bench_ipc::BenchArgs),
+}
+
+/// Where `simulate` runs its cars.
+enum EnvTarget {
+    Local,
+    Ipc(String),
+}
+
+fn parse_env_target(s: &str) -> Result<EnvTarget> {
+    if s == "local" {
+        return Ok(EnvTarget::Local);
+    }
+    match s.strip_prefix("ipc:") {
+        Some(name) if !name.is_empty() => Ok(EnvTarget::Ipc(name.to_string())),
+        _ => anyhow::bail!("--env {s:?}: expected `local` or `ipc:NAME` (NAME of a `halfcar-env serve --name NAME`)"),
+    }
 }
 
 fn parse_action(s: &str) -> Result<[f32; 2]> {
@@ -73,7 +125,8 @@ fn parse_action(s: &str) -> Result<[f32; 2]> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Simulate { config, cars, seed, action, json } => {
+        Cmd::Simulate { config, cars, seed, action, json, env, timeout } => {
+            let target = parse_env_target(&env)?;
             let mut cfg = config.load()?;
             let action = match action {
                 Some(a) => parse_action(&a)?,
@@ -83,8 +136,20 @@ fn main() -> Result<()> {
                 }
             };
             anyhow::ensure!(cars >= 1, "--cars {cars} is out of range: at least 1");
-            let mut env = BatchEnv::new(cfg, cars)?;
-            let m = run_constant_action(&mut env, seed, action)?;
+            let mut env: Box<dyn VecEnv> = match target {
+                EnvTarget::Local => Box::new(BatchEnv::new(cfg, cars)?),
+                EnvTarget::Ipc(name) => {
+                    anyhow::ensure!(
+                        timeout.is_finite() && timeout > 0.0,
+                        "--timeout {timeout} is out of range: a number of seconds > 0"
+                    );
+                    let opts = RemoteEnvOptions { timeout: Duration::from_secs_f64(timeout), ..Default::default() };
+                    let config: serde_json::Value = serde_json::from_str(&cfg.to_json())?;
+                    Box::new(RemoteEnv::connect(&name, Some(config), cars, opts)?)
+                }
+            };
+            let m = run_constant_action(env.as_mut(), seed, action)?;
+            env.close()?;
             let s = Summary::from_metrics(&m, None);
             if json {
                 println!("{}", serde_json::to_string(&s)?);
@@ -92,6 +157,32 @@ fn main() -> Result<()> {
                 print!("{}", s.table());
             }
         }
+        Cmd::Serve { config, name, max_sessions, max_cars, spin_us } => {
+            let cfg = config.load()?;
+            anyhow::ensure!(max_sessions >= 1, "--max-sessions {max_sessions} is out of range: at least 1");
+            anyhow::ensure!(max_cars >= 1, "--max-cars {max_cars} is out of range: at least 1");
+            let opts = ServerOptions {
+                name: name.clone(),
+                max_sessions,
+                max_cars,
+                spin: Duration::from_micros(spin_us),
+                ..Default::default()
+            };
+            let mut server = halfcar_env::server::server(opts, cfg)?;
+            {
+                use std::io::Write;
+                let mut out = std::io::stdout().lock();
+                writeln!(out, "ready name={name} pid={}", std::process::id())?;
+                out.flush()?;
+            }
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            server.run(&stop)?;
+            eprintln!(
+                "halfcar-env serve: stopped ({} sessions closed, {} reclaimed)",
+                server.closed_sessions, server.reclaimed_sessions
+            );
+        }
+        Cmd::BenchIpc(args) => bench_ipc::run(args)?,
     }
     Ok(())
 }

@@ -1,0 +1,243 @@
+//! End-to-end tests against the real `halfcar-env serve` process: concurrent clients, a killed
+//! client, a killed server, every kind of bad input, `simulate --env ipc:NAME`, an idle server.
+//! Each test runs its own server under a unique name.
+
+use halfcar_env::{BatchEnv, Config};
+use halfcar_protocol::{server_info, EnvError, RemoteEnv, RemoteEnvOptions, VecEnv};
+use halfcar_tests::{
+    actions, assert_same_trajectories, cleanup_dead_nodes, config_json, env_bin, short_config, unique_name, Outputs,
+    Proc, ServerProc,
+};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn opts() -> RemoteEnvOptions {
+    RemoteEnvOptions { timeout: Duration::from_secs(30), ..Default::default() }
+}
+
+fn connect(name: &str, n: usize) -> RemoteEnv {
+    RemoteEnv::connect(name, Some(config_json(&short_config())), n, opts()).unwrap()
+}
+
+fn sessions(name: &str) -> usize {
+    server_info(name, Duration::from_secs(10)).unwrap().sessions
+}
+
+/// Steps `env` a few times and checks it still matches a local env.
+fn still_serves(env: &mut RemoteEnv) {
+    let n = env.spec().num_envs;
+    let mut local = BatchEnv::new(short_config(), n).unwrap();
+    assert_same_trajectories(&mut local, env, 99, 50);
+}
+
+#[test]
+fn two_concurrent_clients_get_their_own_sessions() {
+    let server = ServerProc::spawn(&unique_name("two-clients"), &[]);
+    let threads: Vec<_> = [(3usize, 1u64), (300, 2)]
+        .into_iter()
+        .map(|(n, seed)| {
+            let name = server.name.clone();
+            std::thread::spawn(move || {
+                let mut remote = connect(&name, n);
+                let mut local = BatchEnv::new(short_config(), n).unwrap();
+                let ends = assert_same_trajectories(&mut local, &mut remote, seed, 1200);
+                assert!(ends >= n as u64);
+                remote.session()
+            })
+        })
+        .collect();
+    let ids: Vec<u64> = threads.into_iter().map(|t| t.join().unwrap()).collect();
+    assert_ne!(ids[0], ids[1]);
+    // both closed their sessions
+    let t = Instant::now();
+    while sessions(&server.name) != 0 {
+        assert!(t.elapsed() < Duration::from_secs(5), "sessions not freed after close");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_killed_clients_session_is_reclaimed_within_a_second() {
+    let server = ServerProc::spawn(&unique_name("client-killed"), &[]);
+    let mut survivor = connect(&server.name, 4);
+    let mut client = Proc {
+        child: Command::new(env_bin())
+            .args(["simulate", "--cars", "8", "--env", &format!("ipc:{}", server.name)])
+            .args(["--set", "sim.duration=100000", "--action", "0.1,0.1"])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    };
+    let t = Instant::now();
+    while sessions(&server.name) != 2 {
+        assert!(t.elapsed() < Duration::from_secs(30), "the client process never opened its session");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(200)); // it is stepping now
+    client.kill9();
+    let t = Instant::now();
+    while sessions(&server.name) != 1 {
+        assert!(t.elapsed() < Duration::from_secs(5), "the dead client's session was never reclaimed");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let took = t.elapsed();
+    assert!(took < Duration::from_secs(1), "reclaimed after {took:?}");
+    still_serves(&mut survivor);
+}
+
+#[test]
+fn a_killed_server_fails_the_next_call_within_a_second() {
+    let name = unique_name("server-killed");
+    let mut server = ServerProc::spawn(&name, &[]);
+    let mut env = connect(&name, 16);
+    let mut out = Outputs::for_env(&env);
+    env.reset(0, &mut out.obs).unwrap();
+    for t in 0..100 {
+        out.step(&mut env, &actions(16, 2, t)).unwrap();
+    }
+    server.proc.kill9();
+    let t = Instant::now();
+    let err = out.step(&mut env, &actions(16, 2, 100)).unwrap_err();
+    let took = t.elapsed();
+    assert!(took < Duration::from_secs(1), "failed after {took:?}");
+    match &err {
+        EnvError::PeerGone(msg) => {
+            assert!(msg.contains("gone") && msg.contains(&name), "{msg}")
+        }
+        other => panic!("expected PeerGone, got {other:?}"),
+    }
+    // later calls fail at once, naming the server
+    assert!(matches!(env.metrics(), Err(EnvError::PeerGone(_))));
+    drop(env);
+    // a new server of the same name starts over the stale resources, and serves
+    let _server2 = ServerProc::spawn(&name, &[]);
+    let mut env = connect(&name, 2);
+    still_serves(&mut env);
+    drop(env);
+    cleanup_dead_nodes();
+}
+
+#[test]
+fn server_not_found_names_what_it_looked_for() {
+    let name = unique_name("nobody-serves");
+    match RemoteEnv::connect(&name, None, 1, opts()) {
+        Err(e @ EnvError::ServerNotFound { .. }) => {
+            let msg = e.to_string();
+            assert!(msg.contains(&name) && msg.contains(&format!("halfcar/{name}/control")), "{msg}");
+        }
+        other => panic!("expected ServerNotFound, got {other:?}"),
+    }
+}
+
+#[test]
+fn bad_inputs_get_typed_errors_and_the_server_keeps_serving() {
+    let server = ServerProc::spawn(&unique_name("bad-inputs"), &["--max-cars", "1000", "--max-sessions", "3"]);
+    let name = &server.name;
+    let mut good = connect(name, 4);
+    // protocol version mismatch at open
+    let o = RemoteEnvOptions { protocol_version: 99, ..opts() };
+    match RemoteEnv::connect(name, None, 4, o) {
+        Err(e @ EnvError::VersionMismatch { ours: 99, theirs: 1 }) => {
+            assert!(e.to_string().contains("protocol version mismatch"))
+        }
+        other => panic!("expected VersionMismatch, got {other:?}"),
+    }
+    // config rejected: the env's own message
+    let mut bad = config_json(&Config::default());
+    bad["road"]["speed"] = serde_json::json!(-1.0);
+    match RemoteEnv::connect(name, Some(bad), 4, opts()) {
+        Err(EnvError::Config(msg)) => assert!(msg.contains("road.speed") && msg.contains("-1"), "{msg}"),
+        other => panic!("expected Config, got {other:?}"),
+    }
+    let mut unknown = config_json(&Config::default());
+    unknown["road"]["sped"] = serde_json::json!(3.0);
+    match RemoteEnv::connect(name, Some(unknown), 4, opts()) {
+        Err(EnvError::Config(msg)) => assert!(msg.contains("sped"), "{msg}"),
+        other => panic!("expected Config, got {other:?}"),
+    }
+    // too many cars
+    match RemoteEnv::connect(name, None, 1001, opts()) {
+        Err(EnvError::Transport(msg)) => {
+            assert!(msg.contains("num_envs = 1001") && msg.contains("--max-cars"), "{msg}")
+        }
+        other => panic!("expected Transport, got {other:?}"),
+    }
+    // data plane: wrong batch length, non-finite actions
+    let mut out = Outputs::for_env(&good);
+    good.reset(0, &mut out.obs).unwrap();
+    match good.step_unchecked(&[0.0; 3]) {
+        Err(EnvError::WrongLength { what: "actions", expected: 8, got: 3 }) => {}
+        other => panic!("expected WrongLength, got {other:?}"),
+    }
+    let mut a = vec![0.0f32; 8];
+    a[5] = f32::NAN;
+    match out.step(&mut good, &a) {
+        Err(EnvError::NonFiniteAction { index: 5, car: 2, channel: 1, value }) => assert!(value.is_nan()),
+        other => panic!("expected NonFiniteAction, got {other:?}"),
+    }
+    // data plane: version mismatch and unknown session (a hand-made header)
+    let mut other = connect(name, 2);
+    other.debug_override(Some(7), None);
+    match other.metrics() {
+        Err(EnvError::VersionMismatch { ours: 7, theirs: 1 }) => {}
+        r => panic!("expected VersionMismatch, got {r:?}"),
+    }
+    other.debug_override(Some(1), Some(123_456));
+    match other.metrics() {
+        Err(e @ EnvError::UnknownSession(123_456)) => assert!(e.to_string().contains("123456")),
+        r => panic!("expected UnknownSession, got {r:?}"),
+    }
+    // server full (3 sessions: good, other, this one; the fourth is refused)
+    let third = connect(name, 1);
+    match RemoteEnv::connect(name, None, 1, opts()) {
+        Err(EnvError::ServerBusy(msg)) => assert!(msg.contains("maximum of 3 sessions"), "{msg}"),
+        r => panic!("expected ServerBusy, got {r:?}"),
+    }
+    drop(third);
+    drop(other);
+    // the good session is unharmed
+    still_serves(&mut good);
+}
+
+#[test]
+fn simulate_over_ipc_prints_what_the_local_run_prints() {
+    let server = ServerProc::spawn(&unique_name("simulate"), &[]);
+    let run = |extra: &[&str]| {
+        let o = Command::new(env_bin())
+            .args(["simulate", "--cars", "8", "--seed", "3", "--set", "sim.duration=2"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let ipc = format!("ipc:{}", server.name);
+    for extra in [&[][..], &["--json", "--action", "0.3,-0.2"][..]] {
+        let local = run(extra);
+        let remote = run(&[extra, &["--env", &ipc][..]].concat());
+        assert_eq!(local, remote);
+        assert!(local.contains("cars"));
+    }
+    let remote_default = run(&["--env", "local"]);
+    assert_eq!(remote_default, run(&[]));
+}
+
+fn cpu_ticks(pid: u32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    let rest = &s[s.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap() // utime + stime (fields 14, 15)
+}
+
+#[test]
+fn an_idle_server_uses_no_cpu() {
+    let server = ServerProc::spawn(&unique_name("idle"), &[]);
+    let mut env = connect(&server.name, 2);
+    still_serves(&mut env); // the server has served, then goes idle with a session open
+    std::thread::sleep(Duration::from_millis(300));
+    let before = cpu_ticks(server.proc.pid());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_ticks(server.proc.pid()) - before;
+    // clock ticks are 10 ms: 2 s idle may cost a few ticks for the 100 ms liveness checks
+    assert!(used <= 10, "idle server used {used} ticks in 2 s");
+}

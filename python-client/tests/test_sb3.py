@@ -90,3 +90,27 @@ def test_ppo_learns_on_the_vecenv() -> None:
     finally:
         venv.close()
         eval_env.close()
+
+
+def test_vecenv_one_car_diverges() -> None:
+    """Only car 0 ends (divergence under a huge force): it restarts in the same step, the others
+    advance one extra control period with the same action (documented approximation)."""
+    cfg = {"control": {"max_force": 50000.0}, "sim": {"duration": 1.0, "warmup": 0.0, "substeps": 10}}
+    venv = HalfCarVecEnv(num_envs=4, config=cfg)
+    try:
+        venv.seed(0)
+        venv.reset()
+        a = np.zeros((4, 2), np.float32)
+        a[0] = [1.0, 1.0]
+        for _ in range(50):
+            obs, rew, done, infos = venv.step(a)
+            if done.any():
+                break
+        assert done.tolist() == [True, False, False, False]
+        assert "terminal_observation" in infos[0] and infos[0]["TimeLimit.truncated"] is False
+        assert all("terminal_observation" not in i for i in infos[1:])
+        assert np.all(np.isfinite(obs)) and np.abs(obs[0]).max() < np.abs(infos[0]["terminal_observation"]).max()
+        obs, rew, done, infos = venv.step(np.zeros((4, 2), np.float32))
+        assert not done.any()
+    finally:
+        venv.close()

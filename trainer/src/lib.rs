@@ -7,5 +7,9 @@
 
 pub mod cli;
 pub mod eval;
+pub mod ga;
+pub mod gdx;
+pub mod mlp;
 pub mod policy;
 pub mod policy_file;
+pub mod train;

@@ -1,10 +1,274 @@
-//! `halfcar-train train` (not built yet: its issue is open).
+//! `halfcar-train train`: evolve a neural-network suspension controller (GA neuroevolution), or
+//! run the paper's GA + backprop pipeline; see [`crate::train`] for what happens.
+
+use crate::ga::Encoding;
+use crate::gdx::GdxConfig;
+use crate::train::{self, EnvChoice, LogRow, Observer, Pipeline, Preset, RunSpec, TrainOptions, TrainResult};
+use anyhow::{Context, Result};
+use halfcar_env::Config;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// GA preset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PresetArg {
+    /// The paper's binary GA on two 1-10-3-1 networks reading the body acceleration.
+    Paper,
+    /// Real-coded GA on a 9-16-2 network reading the `sensors` observation.
+    Neuro,
+}
 
 /// Arguments of `halfcar-train train`.
 #[derive(clap::Args, Debug)]
-pub struct TrainArgs {}
+pub struct TrainArgs {
+    /// GA preset (for `--pipeline ga-bp` the GA always uses the paper's settings).
+    #[arg(long, value_enum, default_value = "neuro")]
+    preset: PresetArg,
+    /// `neuro`: evolve the network; `ga-bp`: GA-tuned linear gain, then a traingdx-fitted network.
+    #[arg(long, value_enum, default_value = "neuro")]
+    pipeline: Pipeline,
+    /// TOML config file (sections vehicle, damper, road, sim, control, cost).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override a config value: section.key=value (a TOML value), repeatable. `observation=…`
+    /// replaces the preset's observation.
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    set: Vec<String>,
+    /// Environment: `local` (in-process) or `ipc:NAME` (a `halfcar-env serve` over iceoryx2).
+    #[arg(long, default_value = "local")]
+    env: String,
+    /// Run seed: same seed, same champion.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory (default runs/<pipeline>-<preset>-seed<S>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in DIR from its checkpoint (its settings are read from the checkpoint).
+    #[arg(long, value_name = "DIR", conflicts_with = "out")]
+    resume: Option<PathBuf>,
+    /// Population size (overrides the preset).
+    #[arg(long)]
+    population: Option<usize>,
+    /// Generations (overrides the preset).
+    #[arg(long)]
+    generations: Option<usize>,
+    /// Roads per individual and generation (overrides the preset).
+    #[arg(long)]
+    roads: Option<usize>,
+    /// Training episode length in seconds (overrides the preset).
+    #[arg(long)]
+    train_duration: Option<f64>,
+    /// Binary coding: bits per weight (paper preset).
+    #[arg(long)]
+    bits: Option<u32>,
+    /// Binary coding: weight range "LO,HI" (paper preset).
+    #[arg(long, value_name = "LO,HI", allow_hyphen_values = true)]
+    range: Option<String>,
+    /// traingdx epochs of the ga-bp pipeline.
+    #[arg(long, default_value_t = GdxConfig::default().epochs)]
+    epochs: usize,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// Progress on stderr: an indicatif bar on a terminal, a line every 10 % otherwise.
+struct Progress {
+    bar: Option<ProgressBar>,
+    quiet: bool,
+    last_pct: usize,
+}
+
+impl Observer for Progress {
+    fn start(&mut self, stage: &str, start: usize, total: usize) {
+        if self.quiet {
+            return;
+        }
+        if std::io::stderr().is_terminal() {
+            let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+            bar.set_style(
+                ProgressStyle::with_template("{prefix} [{bar:30}] gen {pos}/{len}  {msg}  {elapsed} ETA {eta}")
+                    .unwrap()
+                    .progress_chars("=> "),
+            );
+            bar.set_prefix(format!("GA {stage}"));
+            bar.set_position(start as u64);
+            self.bar = Some(bar);
+        } else {
+            eprintln!("GA {stage}: generations {start}..{total}");
+        }
+    }
+    fn generation(&mut self, row: &LogRow, total: usize) {
+        if let Some(b) = &self.bar {
+            b.set_position(row.generation as u64 + 1);
+            b.set_message(format!("best J̄ {:.4}", row.best_j));
+        } else if !self.quiet {
+            let pct = (row.generation + 1) * 10 / total.max(1);
+            if pct > self.last_pct || row.generation + 1 == total {
+                self.last_pct = pct;
+                eprintln!(
+                    "gen {:>4}/{total}  best J̄ {:.4}  mean fitness {:.4}  {:.1} s",
+                    row.generation + 1,
+                    row.best_j,
+                    row.mean_fitness,
+                    row.wall_s
+                );
+            }
+        }
+    }
+    fn note(&mut self, msg: &str) {
+        if !self.quiet {
+            eprintln!("{msg}");
+        }
+    }
+    fn finish(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish();
+        }
+    }
+}
+
+fn preset_for(args: &TrainArgs) -> Result<Preset> {
+    let mut p = match (args.pipeline, args.preset) {
+        (Pipeline::GaBp, _) => Preset::gain(),
+        (_, PresetArg::Paper) => Preset::paper(),
+        (_, PresetArg::Neuro) => Preset::neuro(),
+    };
+    if let Some(n) = args.population {
+        p.ga.population = n;
+    }
+    if let Some(n) = args.generations {
+        p.ga.generations = n;
+    }
+    if let Some(n) = args.roads {
+        p.roads = n;
+        p.validation_roads = p.validation_roads.max(n);
+    }
+    if let Some(d) = args.train_duration {
+        p.train_duration = d;
+    }
+    if let Encoding::Binary { bits, lo, hi } = &mut p.ga.encoding {
+        if let Some(b) = args.bits {
+            *bits = b;
+        }
+        if let Some(r) = &args.range {
+            let v: Vec<f64> = r
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("--range {r:?}: expected two numbers LO,HI"))?;
+            anyhow::ensure!(v.len() == 2, "--range {r:?}: expected two numbers LO,HI");
+            (*lo, *hi) = (v[0], v[1]);
+        }
+    } else {
+        anyhow::ensure!(
+            args.bits.is_none() && args.range.is_none(),
+            "--bits/--range apply to binary coding (preset paper, pipeline ga-bp)"
+        );
+    }
+    // `--set observation=…` (or a config file naming it) replaces the preset's observation
+    let explicit = args.set.iter().any(|s| s.trim_start().starts_with("observation"))
+        || args
+            .config
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .is_some_and(|t| t.lines().any(|l| l.trim_start().starts_with("observation")));
+    if explicit && args.pipeline == Pipeline::Neuro {
+        p.observation = Config::load(args.config.as_deref(), &args.set)?.observation;
+    }
+    p.validate()?;
+    Ok(p)
+}
+
+/// The summary table.
+pub fn summary(res: &TrainResult, out: &std::path::Path) -> String {
+    let mut s = String::new();
+    let passive = res.scores.first().and_then(|x| x.j);
+    s += &format!("\n{:<44} {:<8} {:>10} {:>12}\n", "controller (held-out roads)", "obs", "J̄", "vs passive");
+    for sc in &res.scores {
+        match sc.j {
+            Some(j) => {
+                let rel = passive.map(|p| format!("{:+.1} %", 100.0 * (j / p - 1.0))).unwrap_or_default();
+                s += &format!("{:<44} {:<8} {:>10.4} {:>12}\n", sc.name, sc.observation, j, rel);
+            }
+            None => s += &format!("{:<44} {:<8} {:>10}\n", format!("{}: not available", sc.name), sc.observation, "-"),
+        }
+    }
+    if let Some(f) = &res.fit {
+        s += &format!("\ntraingdx fit on {} samples (70 % train / 30 % test, normalised to [-1, 1]):\n", f.samples);
+        for (ax, ((tr, te, r2), ep)) in f.axes.iter().zip(&f.epochs).enumerate() {
+            s += &format!(
+                "  {} axle: train MSE {:.5}, test MSE {:.5}, test R² {:.3} ({} epochs)\n",
+                ["front", "rear"][ax],
+                tr,
+                te,
+                r2,
+                ep
+            );
+        }
+        if f.overfit {
+            s += "  the network is over-fitting and can not work properly (test error > 1.25 × training error)\n";
+        } else {
+            s += "  no over-fitting: the test error is within 1.25 × the training error\n";
+        }
+        let r2 = f.axes.iter().map(|a| a.2).fold(f64::INFINITY, f64::min);
+        s += &format!(
+            "  the body acceleration alone explains {:.0} % (worst axle) of the gain's force variance\n",
+            100.0 * r2.max(0.0)
+        );
+    }
+    s += &format!(
+        "\n{} generations, {} evaluations, {:.1} s wall; policy: {}\n",
+        res.log.len(),
+        res.evaluations,
+        res.wall_s,
+        out.join("policy.bin").display()
+    );
+    s
+}
 
 /// Runs the subcommand.
-pub fn run(_args: TrainArgs) -> anyhow::Result<()> {
-    anyhow::bail!("halfcar-train train is not implemented yet")
+pub fn run(args: TrainArgs) -> Result<()> {
+    if let Some(t) = args.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().context("cannot set up the thread pool")?;
+    }
+    let (spec, out, resume) = match &args.resume {
+        Some(dir) => {
+            let ck = train::Checkpoint::load(dir)?;
+            (ck.spec, dir.clone(), true)
+        }
+        None => {
+            let mut config = Config::load(args.config.as_deref(), &args.set)?;
+            let preset = preset_for(&args)?;
+            config.observation = preset.observation;
+            let spec = RunSpec {
+                pipeline: args.pipeline,
+                preset,
+                config_json: config.to_json(),
+                seed: args.seed,
+                env: EnvChoice::parse(&args.env),
+            };
+            let name = match args.pipeline {
+                Pipeline::Neuro => format!("neuro-{}", spec.preset.name),
+                Pipeline::GaBp => "ga-bp".to_string(),
+            };
+            let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", args.seed)));
+            (spec, out, false)
+        }
+    };
+    let opts = TrainOptions {
+        spec,
+        out: out.clone(),
+        resume,
+        stop_after: None,
+        gdx: GdxConfig { epochs: args.epochs, ..GdxConfig::default() },
+    };
+    let mut progress = Progress { bar: None, quiet: args.quiet, last_pct: 0 };
+    let res = train::train(&opts, &mut progress)?;
+    print!("{}", summary(&res, &out));
+    Ok(())
 }

@@ -1,0 +1,56 @@
+//! MLP forward pass next to the env step, N = 4096 cars (seeded inputs).
+//!
+//! `cargo bench -p halfcar-trainer --bench mlp`
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use halfcar_env::params::ObservationPreset;
+use halfcar_env::{BatchEnv, Config};
+use halfcar_protocol::{StepBuffers, VecEnv};
+use halfcar_trainer::policy::{Policy, Requirements};
+use halfcar_trainer::train::{Arch, Preset};
+use std::hint::black_box;
+
+const N: usize = 4096;
+
+fn genes(n: usize) -> Vec<f64> {
+    let mut r = halfcar_trainer::ga::Rng::new(1);
+    (0..n).map(|_| (r.uniform() * 2.0 - 1.0) * 0.5).collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("N=4096");
+    g.throughput(Throughput::Elements(N as u64));
+    for (label, obs) in [("sensors", ObservationPreset::Sensors), ("paper", ObservationPreset::Paper)] {
+        let mut cfg = Config::default();
+        cfg.observation = obs;
+        let mut env = BatchEnv::new(cfg, N).unwrap();
+        let spec = env.spec().clone();
+        let mut o = vec![0.0f32; N * spec.obs_dim];
+        env.reset(3, &mut o).unwrap();
+        let (mut r, mut t, mut u) = (vec![0.0f32; N], vec![0u8; N], vec![0u8; N]);
+        let a = vec![0.1f32; N * 2];
+        g.bench_function(format!("env step ({label} obs)"), |b| {
+            b.iter(|| {
+                env.step(&a, StepBuffers { obs: &mut o, rewards: &mut r, terminated: &mut t, truncated: &mut u })
+                    .unwrap();
+            })
+        });
+        let arch = match obs {
+            ObservationPreset::Paper => Preset::paper().arch,
+            _ => Preset::neuro().arch,
+        };
+        let od = spec.obs_dim;
+        let mut pol = arch.policy(od, &genes(arch.genes(od)), Requirements::default(), "bench");
+        let mut act = vec![0.0f32; N * 2];
+        g.bench_function(format!("MLP forward {} ({label} obs)", arch.describe(od)), |b| {
+            b.iter(|| {
+                pol.act(&spec, black_box(&o), &mut act);
+                black_box(&act);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

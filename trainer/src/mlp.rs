@@ -1,0 +1,361 @@
+//! Multilayer perceptrons with the paper's bipolar sigmoid, a batched forward pass over many cars,
+//! and [`NetPolicy`]: one or more networks driving the action channels of a batch of cars.
+//!
+//! Parameters are one flat vector, layer by layer: the weight matrix `W` (outputs × inputs,
+//! row-major: `W[j * inputs + i]`) followed by the bias vector. Hidden layers use the paper's
+//! Eq. 9, `y = 2/(1+e^−x) − 1` (= tanh(x/2)); the output layer is bipolar (GA networks: the action
+//! is already in [−1, 1]) or linear (backprop networks, MATLAB's `purelin`).
+//!
+//! The forward pass works on tiles of [`TILE`] cars in structure-of-arrays form, so every neuron's
+//! multiply-add and the sigmoid (a branch-free `exp`) vectorise across cars. Each car's output is
+//! computed with the same operations in the same order whatever the batch size, so results do not
+//! depend on how cars are grouped.
+
+use crate::policy::{Policy, Requirements};
+use halfcar_protocol::EnvSpec;
+use serde::{Deserialize, Serialize};
+
+/// Cars per forward tile (8 f32: one AVX register; a generation's K = 8 roads fill one tile).
+pub const TILE: usize = 8;
+
+/// A neuron's transfer function.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// Paper Eq. 9: `2/(1+e^−x) − 1`, in (−1, 1).
+    Bipolar,
+    /// Identity (MATLAB `purelin`).
+    Linear,
+}
+
+/// Branch-free `e^x` for f32, relative error < 2e-7 on [−87, 87] (inputs are clamped there).
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 87.0);
+    // round to nearest with the 1.5·2²³ trick (`f32::round` is a library call that does not
+    // vectorise)
+    const MAGIC: f32 = 12_582_912.0;
+    let t = x * std::f32::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    // the low mantissa bits of t hold n as a two's-complement integer (wrapping integer ops
+    // only, so the loop stays vectorised even with overflow checks on)
+    let ni = t.to_bits().wrapping_sub(MAGIC.to_bits());
+    // Cody–Waite split of ln 2 keeps r exact to f32 precision.
+    let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
+    // e^r on |r| ≤ ln2/2: degree-6 Taylor (remainder < 3e-8)
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let bits = ni.wrapping_add(127) << 23;
+    p * f32::from_bits(bits)
+}
+
+/// Paper Eq. 9, `2/(1+e^−x) − 1`, evaluated as `(1−t)/(1+t)` with `t = e^−x`.
+#[inline(always)]
+pub fn bipolar(x: f32) -> f32 {
+    let t = fast_exp(-x);
+    (1.0 - t) / (1.0 + t)
+}
+
+/// Shape of a network: layer sizes (inputs first, outputs last) and transfer functions.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MlpShape {
+    /// Neurons per layer, inputs first: the paper's network is `[1, 10, 3, 1]`.
+    pub layers: Vec<usize>,
+    /// Transfer function of the hidden layers.
+    pub hidden: Activation,
+    /// Transfer function of the output layer.
+    pub output: Activation,
+}
+
+impl MlpShape {
+    /// A network with bipolar hidden layers and the given output transfer function.
+    pub fn new(layers: &[usize], output: Activation) -> Self {
+        assert!(layers.len() >= 2 && layers.iter().all(|&n| n > 0), "an MLP needs ≥ 2 non-empty layers");
+        Self { layers: layers.to_vec(), hidden: Activation::Bipolar, output }
+    }
+
+    /// Number of parameters (weights and biases).
+    pub fn num_params(&self) -> usize {
+        self.layers.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+
+    /// Inputs.
+    pub fn inputs(&self) -> usize {
+        self.layers[0]
+    }
+
+    /// Outputs.
+    pub fn outputs(&self) -> usize {
+        *self.layers.last().unwrap()
+    }
+
+    /// `"1-10-3-1"`.
+    pub fn describe(&self) -> String {
+        self.layers.iter().map(|n| n.to_string()).collect::<Vec<_>>().join("-")
+    }
+
+    /// Offsets `(weights, biases)` of layer `l` (0-based, between layer `l` and `l+1`) in the flat
+    /// parameter vector.
+    pub fn layer_offsets(&self, l: usize) -> (usize, usize) {
+        let mut off = 0;
+        for w in self.layers.windows(2).take(l) {
+            off += w[0] * w[1] + w[1];
+        }
+        (off, off + self.layers[l] * self.layers[l + 1])
+    }
+}
+
+/// A network and its flat f32 parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Mlp {
+    /// Shape.
+    pub shape: MlpShape,
+    /// `shape.num_params()` parameters, layer by layer (W row-major, then b).
+    pub params: Vec<f32>,
+}
+
+impl Mlp {
+    /// A network with the given parameters (length checked).
+    pub fn new(shape: MlpShape, params: Vec<f32>) -> Self {
+        assert_eq!(params.len(), shape.num_params(), "parameter count of a {} network", shape.describe());
+        Self { shape, params }
+    }
+
+    /// One sample, scalar (for tests and small jobs).
+    pub fn forward_one(&self, x: &[f32]) -> Vec<f32> {
+        let mut a = x.to_vec();
+        let nl = self.shape.layers.len() - 1;
+        for l in 0..nl {
+            let (ni, no) = (self.shape.layers[l], self.shape.layers[l + 1]);
+            let (wo, bo) = self.shape.layer_offsets(l);
+            let act = if l + 1 == nl { self.shape.output } else { self.shape.hidden };
+            let mut out = vec![0.0f32; no];
+            for (j, o) in out.iter_mut().enumerate() {
+                let mut s = self.params[bo + j];
+                for i in 0..ni {
+                    s += self.params[wo + j * ni + i] * a[i];
+                }
+                *o = match act {
+                    Activation::Bipolar => bipolar(s),
+                    Activation::Linear => s,
+                };
+            }
+            a = out;
+        }
+        a
+    }
+}
+
+/// Scratch space for the tiled forward pass.
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    a: Vec<[f32; TILE]>,
+    b: Vec<[f32; TILE]>,
+}
+
+/// Forward pass of one tile already in SoA form in `s.a[0..inputs]`; leaves the outputs in `s.a`.
+#[inline(never)]
+fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
+    let shape = &mlp.shape;
+    let nl = shape.layers.len() - 1;
+    for l in 0..nl {
+        let (ni, no) = (shape.layers[l], shape.layers[l + 1]);
+        let (wo, bo) = shape.layer_offsets(l);
+        let w = &mlp.params[wo..wo + ni * no];
+        let bias = &mlp.params[bo..bo + no];
+        let act = if l + 1 == nl { shape.output } else { shape.hidden };
+        let (inp, out) = (&s.a[..ni], &mut s.b[..no]);
+        for j in 0..no {
+            let mut acc = [bias[j]; TILE];
+            let row = &w[j * ni..(j + 1) * ni];
+            for (i, x) in inp.iter().enumerate() {
+                let wi = row[i];
+                for k in 0..TILE {
+                    acc[k] += wi * x[k];
+                }
+            }
+            if act == Activation::Bipolar {
+                for v in acc.iter_mut() {
+                    *v = bipolar(*v);
+                }
+            }
+            out[j] = acc;
+        }
+        std::mem::swap(&mut s.a, &mut s.b);
+    }
+}
+
+/// One network of a [`NetPolicy`] with the affine maps around it.
+///
+/// Input channel `i` of the network is `obs[inputs[i]] * in_scale[i] + in_offset[i]`; its output
+/// `j` becomes action channel `outputs[j]` as `y * out_scale[j] + out_offset[j]`, clipped to
+/// [−1, 1]. GA networks use identity maps; the backprop network's maps are the paper's
+/// normalisation to [−1, 1] ("uniformed" data) and its inverse.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Net {
+    /// The network.
+    pub mlp: Mlp,
+    /// Observation channel feeding each network input.
+    pub inputs: Vec<usize>,
+    /// Action channel written by each network output.
+    pub outputs: Vec<usize>,
+    /// Input scale per network input.
+    pub in_scale: Vec<f32>,
+    /// Input offset per network input.
+    pub in_offset: Vec<f32>,
+    /// Output scale per network output.
+    pub out_scale: Vec<f32>,
+    /// Output offset per network output.
+    pub out_offset: Vec<f32>,
+}
+
+impl Net {
+    /// A network reading observation channels `inputs` and writing action channels `outputs`
+    /// with identity maps.
+    pub fn plain(mlp: Mlp, inputs: Vec<usize>, outputs: Vec<usize>) -> Self {
+        assert_eq!(inputs.len(), mlp.shape.inputs());
+        assert_eq!(outputs.len(), mlp.shape.outputs());
+        let (ni, no) = (inputs.len(), outputs.len());
+        Self {
+            mlp,
+            inputs,
+            outputs,
+            in_scale: vec![1.0; ni],
+            in_offset: vec![0.0; ni],
+            out_scale: vec![1.0; no],
+            out_offset: vec![0.0; no],
+        }
+    }
+}
+
+/// A controller made of networks, each driving some action channels from some observations.
+#[derive(Clone, Debug)]
+pub struct NetPolicy {
+    /// The networks.
+    pub nets: Vec<Net>,
+    /// Observation preset and control mode the networks were trained for.
+    pub requirements: Requirements,
+    /// Name for tables.
+    pub name: String,
+    /// Observation scales (passive RMS per channel) the networks were trained with; on
+    /// [`Policy::reset`] each channel is rescaled by `env scale / trained scale`, so a policy
+    /// trained on one road reads the same physical signal on another.
+    pub trained_scales: Option<Vec<f64>>,
+    adapt: Vec<f32>,
+    scratch: Scratch,
+}
+
+impl NetPolicy {
+    /// A policy from its networks.
+    pub fn new(nets: Vec<Net>, requirements: Requirements, name: impl Into<String>) -> Self {
+        Self {
+            nets,
+            requirements,
+            name: name.into(),
+            trained_scales: None,
+            adapt: Vec::new(),
+            scratch: Scratch::default(),
+        }
+    }
+
+    /// Sets the per-channel rescaling for an env with observation scales `env_scales`.
+    pub fn adapt_to(&mut self, env_scales: &[f64]) {
+        self.adapt = match &self.trained_scales {
+            Some(t) if t.len() == env_scales.len() && t != env_scales => {
+                env_scales.iter().zip(t).map(|(e, t)| (e / t) as f32).collect()
+            }
+            _ => Vec::new(),
+        };
+    }
+
+    /// Actions for `n` cars, observations row-major with `obs_dim` channels, `act_dim` actions.
+    pub fn forward(&mut self, obs: &[f32], obs_dim: usize, actions: &mut [f32], act_dim: usize) {
+        let n = obs.len() / obs_dim.max(1);
+        let s = &mut self.scratch;
+        for net in &self.nets {
+            let ni = net.inputs.len();
+            let width = net.mlp.shape.layers.iter().copied().max().unwrap();
+            s.a.resize(width.max(s.a.len()), [0.0; TILE]);
+            s.b.resize(width.max(s.b.len()), [0.0; TILE]);
+            let mut base = 0;
+            while base < n {
+                let m = (n - base).min(TILE);
+                for i in 0..ni {
+                    let (c, mut sc, of) = (net.inputs[i], net.in_scale[i], net.in_offset[i]);
+                    if let Some(a) = self.adapt.get(c) {
+                        sc *= a;
+                    }
+                    let col = &mut s.a[i];
+                    for k in 0..m {
+                        col[k] = obs[(base + k) * obs_dim + c] * sc + of;
+                    }
+                    for v in col[m..].iter_mut() {
+                        *v = 0.0;
+                    }
+                }
+                forward_tile(&net.mlp, s);
+                for (j, &ch) in net.outputs.iter().enumerate() {
+                    let (sc, of) = (net.out_scale[j], net.out_offset[j]);
+                    let col = &s.a[j];
+                    for k in 0..m {
+                        actions[(base + k) * act_dim + ch] = (col[k] * sc + of).clamp(-1.0, 1.0);
+                    }
+                }
+                // restore the layout for the next tile: forward_tile swapped a/b an odd/even number
+                // of times, which does not matter since inputs are rewritten into `a` each tile.
+                base += m;
+            }
+        }
+    }
+}
+
+impl Policy for NetPolicy {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn requirements(&self) -> Requirements {
+        self.requirements
+    }
+    fn reset(&mut self, spec: &EnvSpec) {
+        self.adapt_to(&spec.obs_scales);
+    }
+    fn act(&mut self, spec: &EnvSpec, obs: &[f32], actions: &mut [f32]) {
+        self.forward(obs, spec.obs_dim, actions, spec.act_dim);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_and_bipolar_are_accurate() {
+        for i in -2000..=2000 {
+            let x = i as f32 * 0.01;
+            let e = fast_exp(x);
+            assert!(((e as f64) / (x as f64).exp() - 1.0).abs() < 1e-6, "exp({x})");
+            let y = bipolar(x);
+            let want = 2.0 / (1.0 + (-(x as f64)).exp()) - 1.0;
+            assert!((y as f64 - want).abs() < 2e-7, "bipolar({x}) = {y}, want {want}");
+        }
+        assert_eq!(bipolar(200.0), 1.0);
+        assert_eq!(bipolar(-200.0), -1.0);
+    }
+
+    #[test]
+    fn tiled_forward_matches_scalar_for_any_batch() {
+        let shape = MlpShape::new(&[3, 5, 4, 2], Activation::Bipolar);
+        let params: Vec<f32> = (0..shape.num_params()).map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.15).collect();
+        let mlp = Mlp::new(shape, params);
+        let net = Net::plain(mlp.clone(), vec![0, 1, 2], vec![0, 1]);
+        let mut pol = NetPolicy::new(vec![net], Requirements::default(), "t");
+        for n in [1usize, 15, 16, 17, 40] {
+            let obs: Vec<f32> = (0..n * 3).map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.3).collect();
+            let mut act = vec![0.0f32; n * 2];
+            pol.forward(&obs, 3, &mut act, 2);
+            for c in 0..n {
+                let y = mlp.forward_one(&obs[c * 3..c * 3 + 3]);
+                assert_eq!(&act[c * 2..c * 2 + 2], &y[..], "car {c} of {n}");
+            }
+        }
+    }
+}

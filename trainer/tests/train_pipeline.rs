@@ -1,0 +1,147 @@
+//! End-to-end tests of `halfcar-train train` as a library: determinism (also across thread
+//! counts), resume equivalence, policy files, a short run that beats passive, and ga-bp.
+
+use halfcar_env::params::ObservationPreset;
+use halfcar_env::Config;
+use halfcar_protocol::VecEnv;
+use halfcar_trainer::gdx::GdxConfig;
+use halfcar_trainer::policy::Policy;
+use halfcar_trainer::train::{self, EnvChoice, Pipeline, Preset, RunSpec, Silent, TrainOptions};
+use std::path::PathBuf;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("halfcar-train-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn small_neuro(gens: usize) -> Preset {
+    let mut p = Preset::neuro();
+    p.ga.population = 12;
+    p.ga.generations = gens;
+    p.train_duration = 1.0;
+    p.train_warmup = 0.2;
+    p.validation_roads = 16;
+    p.heldout_cars = 16;
+    p
+}
+
+fn opts(preset: Preset, pipeline: Pipeline, seed: u64, out: PathBuf) -> TrainOptions {
+    let mut config = Config::default();
+    config.observation = preset.observation;
+    config.sim.duration = 4.0;
+    TrainOptions {
+        spec: RunSpec { pipeline, preset, config_json: config.to_json(), seed, env: EnvChoice::Local },
+        out,
+        resume: false,
+        stop_after: None,
+        gdx: GdxConfig { epochs: 200, ..GdxConfig::default() },
+    }
+}
+
+fn strip_wall(log: &[train::LogRow]) -> Vec<train::LogRow> {
+    log.iter()
+        .cloned()
+        .map(|mut r| {
+            r.wall_s = 0.0;
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_same_champion_on_one_or_two_threads() {
+    let run = |threads: usize, dir: &str| {
+        let o = opts(small_neuro(4), Pipeline::Neuro, 11, tmp(dir));
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| train::train(&o, &mut Silent)).unwrap()
+    };
+    let a = run(2, "det-a");
+    let b = run(1, "det-b");
+    assert_eq!(a.champion, b.champion);
+    assert_eq!(strip_wall(&a.log), strip_wall(&b.log));
+    assert_eq!(a.heldout_j, b.heldout_j);
+    let c = run(2, "det-c");
+    assert_eq!(a.champion, c.champion);
+    // another seed, another champion
+    let o = opts(small_neuro(4), Pipeline::Neuro, 12, tmp("det-d"));
+    assert_ne!(train::train(&o, &mut Silent).unwrap().champion, a.champion);
+}
+
+#[test]
+fn resume_continues_bit_for_bit() {
+    let full = train::train(&opts(small_neuro(6), Pipeline::Neuro, 5, tmp("res-full")), &mut Silent).unwrap();
+    let dir = tmp("res-part");
+    let mut o = opts(small_neuro(6), Pipeline::Neuro, 5, dir.clone());
+    o.stop_after = Some(2);
+    let part = train::train(&o, &mut Silent).unwrap();
+    assert!(part.interrupted);
+    assert_eq!(part.log.len(), 2);
+    // a second interruption, then the rest
+    o.resume = true;
+    o.stop_after = Some(3);
+    assert!(train::train(&o, &mut Silent).unwrap().interrupted);
+    o.stop_after = None;
+    let rest = train::train(&o, &mut Silent).unwrap();
+    assert!(!rest.interrupted);
+    assert_eq!(rest.champion, full.champion);
+    assert_eq!(strip_wall(&rest.log), strip_wall(&full.log));
+    assert_eq!(rest.heldout_j, full.heldout_j);
+    // a different run refuses the checkpoint
+    let mut other = opts(small_neuro(6), Pipeline::Neuro, 6, dir);
+    other.resume = true;
+    assert!(train::train(&other, &mut Silent).is_err());
+}
+
+#[test]
+fn short_run_beats_passive_and_its_policy_file_loads() {
+    let dir = tmp("beat");
+    let mut p = small_neuro(15);
+    p.ga.population = 24;
+    let res = train::train(&opts(p, Pipeline::Neuro, 1, dir.clone()), &mut Silent).unwrap();
+    let passive = res.scores[0].j.unwrap();
+    assert!(res.heldout_j < 0.95 * passive, "held-out J̄ {} vs passive {passive}", res.heldout_j);
+    for f in ["policy.bin", "policy.json", "log.csv", "checkpoint.bin"] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("policy.json")).unwrap()).unwrap();
+    assert_eq!(json["observation"], "sensors");
+    assert_eq!(json["networks"][0], "9-16-2");
+    assert_eq!(json["heldout_j"].as_f64().unwrap(), res.heldout_j);
+    let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    assert!(log.starts_with("generation,best_fitness,mean_fitness,std_fitness,best_J,evaluations,wall_s"));
+    assert_eq!(log.lines().count(), 16);
+    // the loaded policy reproduces the held-out score
+    let mut pol = halfcar_trainer::policy_file::load(&dir.join("policy.bin")).unwrap();
+    let req = pol.requirements();
+    assert_eq!(req.observation, Some(ObservationPreset::Sensors));
+    let mut cfg = Config::default();
+    cfg.observation = req.observation.unwrap();
+    cfg.sim.duration = 4.0;
+    let mut env: Box<dyn VecEnv> = Box::new(halfcar_env::BatchEnv::new(cfg, 16).unwrap());
+    let j = train::episode_j(env.as_mut(), pol.as_mut(), train::heldout_seed(1)).unwrap();
+    assert_eq!(j, res.heldout_j);
+}
+
+#[test]
+fn ga_bp_pipeline_fits_and_reports() {
+    let mut p = Preset::gain();
+    p.ga.generations = 6;
+    p.ga.population = 16;
+    p.train_duration = 1.0;
+    p.train_warmup = 0.2;
+    p.heldout_cars = 16;
+    let dir = tmp("gabp");
+    let res = train::train(&opts(p, Pipeline::GaBp, 3, dir.clone()), &mut Silent).unwrap();
+    let fit = res.fit.expect("a fit report");
+    assert_eq!(fit.axes.len(), 2);
+    assert!(fit.samples > 100);
+    for (tr, te, _) in &fit.axes {
+        assert!(tr.is_finite() && te.is_finite());
+    }
+    assert_eq!(res.scores.len(), 4, "passive, LQR, gain, network");
+    assert!(dir.join("gain.bin").exists() && dir.join("policy.bin").exists());
+    let pol = halfcar_trainer::policy_file::load(&dir.join("policy.bin")).unwrap();
+    assert_eq!(pol.requirements().observation, Some(ObservationPreset::Paper));
+}

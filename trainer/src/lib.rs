@@ -5,7 +5,10 @@
 //! ([`policy_file`]) and the `halfcar-train` subcommands ([`cli`]).
 #![warn(missing_docs)]
 
+pub mod baselines;
+pub mod bench;
 pub mod cli;
+pub mod envs;
 pub mod eval;
 pub mod ga;
 pub mod gdx;

@@ -1,0 +1,52 @@
+//! Wall time of the benchmark grid: 4 policies (passive, skyhook, lqr, clipped-lqr) ×
+//! 4 road classes (A–D) × 3 speeds (10, 20, 30 m/s) × 64 seeds × 10 s episodes, in-process,
+//! and the car-steps/s achieved (a plain bench binary: one grid is ~2 M car-steps × 15 … 30,
+//! too long for criterion's sampling).
+//!
+//! `cargo bench -p halfcar-trainer --bench grid` (set `GRID_REPS` for more repetitions; the
+//! median is reported). Also `GRID_OUT=DIR` writes the grid's results files there.
+
+use halfcar_env::params::RoadClass;
+use halfcar_env::Config;
+use halfcar_trainer::bench::{run_grid, write_outputs, Grid};
+
+fn main() {
+    // `cargo bench` passes `--bench`; nothing to parse.
+    let reps: usize = std::env::var("GRID_REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let grid = Grid {
+        policies: ["passive", "skyhook", "lqr", "clipped-lqr"].iter().map(|s| s.to_string()).collect(),
+        roads: vec![RoadClass::A, RoadClass::B, RoadClass::C, RoadClass::D],
+        speeds: vec![10.0, 20.0, 30.0],
+        seeds: 64,
+        seed: 0,
+        env: "local".into(),
+        config: Config::default(),
+    };
+    let mut times = Vec::new();
+    let mut last = None;
+    for i in 0..reps.max(1) {
+        let r = run_grid(&grid, None).expect("grid runs");
+        println!(
+            "grid rep {i}: {:.3} s wall, {} car-steps, {:.1} M car-steps/s ({} threads)",
+            r.wall_seconds,
+            r.car_steps,
+            r.car_steps_per_second() / 1e6,
+            r.threads
+        );
+        times.push(r.wall_seconds);
+        last = Some(r);
+    }
+    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let med = times[times.len() / 2];
+    let r = last.expect("at least one rep");
+    println!(
+        "grid 4 policies x 4 roads x 3 speeds x 64 seeds x 10 s: median {:.3} s wall over {} reps, {:.1} M car-steps/s",
+        med,
+        times.len(),
+        r.car_steps as f64 / med / 1e6
+    );
+    if let Ok(dir) = std::env::var("GRID_OUT") {
+        write_outputs(&r, std::path::Path::new(&dir)).expect("outputs written");
+        println!("wrote {dir}/results.csv, results.md, j_vs_speed.png, j_vs_speed.svg");
+    }
+}

@@ -178,9 +178,14 @@ impl Server {
         let mut last_work = Instant::now();
         let mut next_check = Instant::now();
         let pure_spin = Duration::from_micros(20);
+        let mut next_control = Instant::now();
         while !stop.load(Ordering::Relaxed) {
-            let did = self.poll()?.requests > 0;
+            let mut did = self.poll_sessions()?.requests > 0;
             let now = Instant::now();
+            if now >= next_control {
+                did |= self.poll_control()?.requests > 0;
+                next_control = now + Duration::from_micros(200);
+            }
             if did {
                 last_work = now;
             }
@@ -205,6 +210,7 @@ impl Server {
                 last_work = Instant::now();
                 continue;
             }
+            next_control = Instant::now(); // after a wake-up, look at every port
             let wait =
                 MAX_BLOCK.min(next_check.saturating_duration_since(Instant::now())).max(Duration::from_micros(50));
             match self.listener.timed_wait(|_| {}, wait) {
@@ -240,6 +246,14 @@ impl Server {
 
     /// Answers every pending request once, without waiting.
     pub fn poll(&mut self) -> Result<PollStats, EnvError> {
+        let c = self.poll_control()?;
+        let d = self.poll_sessions()?;
+        Ok(PollStats { requests: c.requests + d.requests })
+    }
+
+    /// Answers pending control requests (clients always notify after sending one, so the run
+    /// loop polls this port rarely while spinning: scanning it costs more than a data request).
+    pub fn poll_control(&mut self) -> Result<PollStats, EnvError> {
         let mut stats = PollStats::default();
         while let Some(req) = self.control.receive().map_err(|e| transport("receiving a control request", e))? {
             let reply = self.handle_control(req.payload());
@@ -252,6 +266,12 @@ impl Server {
             }
             stats.requests += 1;
         }
+        Ok(stats)
+    }
+
+    /// Answers pending data requests of every session.
+    pub fn poll_sessions(&mut self) -> Result<PollStats, EnvError> {
+        let mut stats = PollStats::default();
         let spin = self.opts.spin.as_nanos() as u64;
         for s in &mut self.sessions {
             loop {

@@ -47,10 +47,14 @@ use halfcar_protocol::{check_actions_finite, check_step_buffers, EnvError, EnvSp
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
-/// Cars per tile: one AVX-512 register of f64. The kernel is written lane by lane over a tile.
-pub const LANES: usize = 8;
+/// Cars per tile. The kernel is written lane by lane over a tile; LLVM vectorises the lane loops.
+/// A tile (~30 KB of state) fits L1, and 64 independent lanes give the out-of-order core enough
+/// independent chains to hide the latency of RK4's dependent stages (8 lanes ran 5× slower).
+pub const LANES: usize = 64;
+/// The lane count of a partial tile is rounded up to this (one vector of f64s or two).
+const LANE_GRAIN: usize = 8;
 /// Tiles per parallel work item (256 cars): the grain of the rayon split.
-const TILES_PER_CHUNK: usize = 32;
+const TILES_PER_CHUNK: usize = 4;
 /// Cars per parallel work item.
 pub const CHUNK_CARS: usize = LANES * TILES_PER_CHUNK;
 /// Displacement beyond which an episode terminates, m.
@@ -179,7 +183,8 @@ struct Kernel {
 
 /// Advances every lane of a tile by one control period; writes the mean cost per lane.
 #[inline(never)]
-fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, cost: &mut L) {
+fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
+    assert!(lanes <= LANES);
     *cost = Z;
     let p = k.plant;
     let h = k.h;
@@ -190,7 +195,7 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, cost: &mut L) {
         // road update (exact AR(1) step); the delayed rear road reads the front history
         let mut qf1 = Z;
         let mut qr1 = Z;
-        for l in 0..LANES {
+        for l in 0..lanes {
             let (n1, n2) = rng::normal_pair(&mut t.rng[l]);
             qf1[l] = k.road.next(t.qf[l], n1);
             qr1[l] = k.road.next(t.qr[l], n2);
@@ -200,12 +205,12 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, cost: &mut L) {
             let rear_a = (newest + k.hist_len - k.delay.0) % k.hist_len;
             let rear_b = (newest + k.hist_len - k.delay.0 - 1) % k.hist_len;
             t.hist[newest] = qf1;
-            let (a, b) = (t.hist[rear_a], t.hist[rear_b]);
-            for l in 0..LANES {
+            let (a, b) = (&t.hist[rear_a], &t.hist[rear_b]);
+            for l in 0..lanes {
                 qr1[l] = (1.0 - k.delay.1) * a[l] + k.delay.1 * b[l];
             }
         }
-        for l in 0..LANES {
+        for l in 0..lanes {
             let inp = StrutInput {
                 u_f: t.u_f[l],
                 u_r: t.u_r[l],
@@ -271,7 +276,7 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, cost: &mut L) {
         }
     }
     let inv = 1.0 / k.substeps as f64;
-    for c in cost.iter_mut() {
+    for c in cost[..lanes].iter_mut() {
         *c *= inv;
     }
 }
@@ -448,42 +453,50 @@ fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, pos: usize) {
     t.pending[l] = false;
 }
 
-fn write_obs(t: &Tile, l: usize, preset: ObservationPreset, k: &Kernel, inv: &[f64], out: &mut [f32]) {
+/// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`).
+fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, k: &Kernel, inv: &[f64], out: &mut [f32]) {
     let p = &k.plant;
-    let x = |i: usize| t.x[i][l];
+    let od = inv.len();
+    assert!(real <= LANES && out.len() == real * od);
+    let x = &t.x;
     match preset {
-        ObservationPreset::Paper => out[0] = (t.acc_b[l] * inv[0]) as f32,
+        ObservationPreset::Paper => {
+            for (l, o) in out.iter_mut().enumerate() {
+                *o = (t.acc_b[l] * inv[0]) as f32;
+            }
+        }
         ObservationPreset::Sensors => {
-            let v = [
-                t.acc_b[l],
-                t.acc_th[l],
-                t.acc_p[l],
-                x(1) + p.a * x(2) - x(3),
-                x(1) - p.b * x(2) - x(4),
-                x(6) + p.a * x(7) - x(8),
-                x(6) - p.b * x(7) - x(9),
-                x(6) + p.a * x(7),
-                x(6) - p.b * x(7),
-            ];
-            for i in 0..9 {
-                out[i] = (v[i] * inv[i]) as f32;
+            let inv: &[f64; 9] = inv.try_into().expect("9 sensor channels");
+            for (l, row) in out.chunks_exact_mut(9).enumerate() {
+                let row: &mut [f32; 9] = row.try_into().unwrap();
+                let v = [
+                    t.acc_b[l],
+                    t.acc_th[l],
+                    t.acc_p[l],
+                    x[1][l] + p.a * x[2][l] - x[3][l],
+                    x[1][l] - p.b * x[2][l] - x[4][l],
+                    x[6][l] + p.a * x[7][l] - x[8][l],
+                    x[6][l] - p.b * x[7][l] - x[9][l],
+                    x[6][l] + p.a * x[7][l],
+                    x[6][l] - p.b * x[7][l],
+                ];
+                for i in 0..9 {
+                    row[i] = (v[i] * inv[i]) as f32;
+                }
             }
         }
         ObservationPreset::Full => {
-            for i in 0..10 {
-                out[i] = (x(i) * inv[i]) as f32;
+            let inv: &[f64; 12] = inv.try_into().expect("12 state channels");
+            for (l, row) in out.chunks_exact_mut(12).enumerate() {
+                let row: &mut [f32; 12] = row.try_into().unwrap();
+                for i in 0..10 {
+                    row[i] = (x[i][l] * inv[i]) as f32;
+                }
+                row[10] = (t.qf[l] * inv[10]) as f32;
+                row[11] = (t.qr[l] * inv[11]) as f32;
             }
-            out[10] = (t.qf[l] * inv[10]) as f32;
-            out[11] = (t.qr[l] * inv[11]) as f32;
         }
     }
-}
-
-fn diverged(t: &Tile, l: usize) -> bool {
-    let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
-    x.iter().any(|v| !v.is_finite())
-        || [x[0], x[1], x[3], x[4]].iter().any(|z| z.abs() > DIVERGENCE_LIMIT)
-        || !t.qf[l].is_finite()
 }
 
 /// Everything one chunk of cars needs for a step.
@@ -498,39 +511,39 @@ struct ChunkOut<'a> {
 impl BatchEnv {
     fn step_chunk(tiles: &mut [Tile], out: ChunkOut<'_>, d: &Derived, cfg: &Config, od: usize, pos: usize) {
         let k = &d.kernel;
-        let mode = cfg.control.mode;
         let cars = out.rewards.len();
         for (ti, t) in tiles.iter_mut().enumerate() {
             let base = ti * LANES;
             let real = cars.saturating_sub(base).min(LANES);
-            // inputs from actions
-            for l in 0..LANES {
-                let (af, ar) = if l < real {
-                    let a = &out.actions[(base + l) * 2..(base + l) * 2 + 2];
-                    ((a[0] as f64).clamp(-1.0, 1.0), (a[1] as f64).clamp(-1.0, 1.0))
-                } else {
-                    (0.0, 0.0)
-                };
+            let lanes = real.div_ceil(LANE_GRAIN) * LANE_GRAIN;
+            // actions, clipped and zero-padded to the tile
+            let mut af = Z;
+            let mut ar = Z;
+            for (l, a) in out.actions[base * 2..(base + real) * 2].chunks_exact(2).enumerate() {
+                af[l] = (a[0] as f64).clamp(-1.0, 1.0);
+                ar[l] = (a[1] as f64).clamp(-1.0, 1.0);
+            }
+            for l in 0..lanes {
                 t.live[l] = if l < real && !t.pending[l] { 1.0 } else { 0.0 };
-                match mode {
-                    ControlMode::Active => {
-                        t.u_f[l] = af * cfg.control.max_force;
-                        t.u_r[l] = ar * cfg.control.max_force;
-                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) =
-                            (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
+            }
+            let (pe, pc) = d.passive_c;
+            match cfg.control.mode {
+                ControlMode::Active | ControlMode::Passive => {
+                    let fmax = if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 };
+                    for l in 0..lanes {
+                        t.u_f[l] = af[l] * fmax;
+                        t.u_r[l] = ar[l] * fmax;
+                        t.cef[l] = pe;
+                        t.ccf[l] = pc;
+                        t.cer[l] = pe;
+                        t.ccr[l] = pc;
                         t.ang_f[l] = d.passive_angle;
                         t.ang_r[l] = d.passive_angle;
                     }
-                    ControlMode::Passive => {
-                        t.u_f[l] = 0.0;
-                        t.u_r[l] = 0.0;
-                        (t.cef[l], t.ccf[l], t.cer[l], t.ccr[l]) =
-                            (d.passive_c.0, d.passive_c.1, d.passive_c.0, d.passive_c.1);
-                        t.ang_f[l] = d.passive_angle;
-                        t.ang_r[l] = d.passive_angle;
-                    }
-                    ControlMode::SemiActive => {
-                        let (cf, cr) = (d.semi.average(af), d.semi.average(ar));
+                }
+                ControlMode::SemiActive => {
+                    for l in 0..lanes {
+                        let (cf, cr) = (d.semi.average(af[l]), d.semi.average(ar[l]));
                         t.u_f[l] = 0.0;
                         t.u_r[l] = 0.0;
                         t.cef[l] = cf * d.semi.ext_ratio;
@@ -543,26 +556,44 @@ impl BatchEnv {
                 }
             }
             let mut cost = Z;
-            advance_tile(t, k, pos, &mut cost);
+            advance_tile(t, k, pos, lanes, &mut cost);
             let end_pos = (pos + k.substeps) % k.hist_len;
+            // flags, branch-free over the tile: a non-finite state or a displacement beyond the limit
+            let mut term = [false; LANES];
+            let mut trunc = [false; LANES];
+            for l in 0..lanes {
+                let x = &t.x;
+                let within = (x[0][l].abs() <= DIVERGENCE_LIMIT)
+                    & (x[1][l].abs() <= DIVERGENCE_LIMIT)
+                    & (x[3][l].abs() <= DIVERGENCE_LIMIT)
+                    & (x[4][l].abs() <= DIVERGENCE_LIMIT);
+                let finite = x[2][l].is_finite()
+                    & x[5][l].is_finite()
+                    & x[6][l].is_finite()
+                    & x[7][l].is_finite()
+                    & x[8][l].is_finite()
+                    & x[9][l].is_finite();
+                term[l] = !(within & finite);
+                trunc[l] = within & finite & (t.steps[l] >= k.episode_phys);
+            }
+            let rewards = &mut out.rewards[base..base + real];
+            let terminated = &mut out.terminated[base..base + real];
+            let truncated = &mut out.truncated[base..base + real];
             for l in 0..real {
-                let car = base + l;
+                let live = !t.pending[l];
+                rewards[l] = if live { (-cost[l]) as f32 } else { 0.0 };
+                terminated[l] = (live & term[l]) as u8;
+                truncated[l] = (live & trunc[l]) as u8;
+            }
+            for l in 0..real {
                 if t.pending[l] {
                     // NEXT_STEP autoreset: this call starts the new episode
                     reset_lane(t, l, k, end_pos);
-                    out.rewards[car] = 0.0;
-                    out.terminated[car] = 0;
-                    out.truncated[car] = 0;
-                } else {
-                    out.rewards[car] = (-cost[l]) as f32;
-                    let term = diverged(t, l);
-                    let trunc = !term && t.steps[l] >= k.episode_phys;
-                    out.terminated[car] = term as u8;
-                    out.truncated[car] = trunc as u8;
-                    t.pending[l] = term || trunc;
+                } else if term[l] | trunc[l] {
+                    t.pending[l] = true;
                 }
-                write_obs(t, l, cfg.observation, k, &d.inv_scales, &mut out.obs[car * od..(car + 1) * od]);
             }
+            write_obs(t, real, cfg.observation, k, &d.inv_scales, &mut out.obs[base * od..(base + real) * od]);
         }
     }
 }
@@ -586,17 +617,10 @@ impl VecEnv for BatchEnv {
                 t.rng[l] = rng::stream_state(seed, car as u64);
                 reset_lane(t, l, &k, 0);
                 t.clear_metrics(l);
-                if car < n {
-                    write_obs(
-                        t,
-                        l,
-                        self.config.observation,
-                        &k,
-                        &self.d.inv_scales,
-                        &mut obs[car * od..(car + 1) * od],
-                    );
-                }
             }
+            let base = ti * LANES;
+            let real = n.saturating_sub(base).min(LANES);
+            write_obs(t, real, self.config.observation, &k, &self.d.inv_scales, &mut obs[base * od..(base + real) * od]);
         }
         self.is_reset = true;
         Ok(())

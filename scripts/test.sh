@@ -1,6 +1,12 @@
 #!/usr/bin/env bash
-# Runs every test of the project: the Rust workspace (unit, property, end-to-end) and, when the
-# Python client exists, its pytest suite. This is the README's test command; .ci/run calls it.
+# Runs every test of the project: the Rust workspace (unit, property, end-to-end across processes)
+# and the Python client's pytest suite (gymnasium checks, bit-for-bit against Rust, SB3 PPO).
+# This is the README's test command; .ci/run calls it. First run on a fresh machine: ~10 min of
+# pip (torch for the SB3 test) plus the cargo build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo test --workspace --all-targets
+# the halfcar-env binary is spawned by the end-to-end tests and by the Python client
+cargo build -p halfcar-env
+cargo test --workspace
+py="$(python-client/scripts/install-test-deps.sh | tail -n 1)"
+HALFCAR_ENV_BIN="$PWD/target/debug/halfcar-env" "$py" -m pytest -q python-client/tests

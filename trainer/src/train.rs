@@ -207,11 +207,13 @@ impl Preset {
     }
 
     /// The paper's GA settings on a linear full-state gain (stage 1 of `ga-bp`): 24 genes, 12 bits
-    /// each on [−3, 3] in the normalised units of [`Arch::LinearGain`].
+    /// each on [−0.3, 0.3] in the normalised units of [`Arch::LinearGain`]. Range experiment
+    /// (seed 0, held-out J̄ of the gain; passive 1.127): [−3, 3] → 1.125 (random gains saturate
+    /// and the GA never leaves passive), [−1, 1] → 0.962, [−0.3, 0.3] → 0.876.
     pub fn gain() -> Self {
         let mut p = Self::paper();
         p.name = "gain".into();
-        p.ga.encoding = Encoding::Binary { bits: 12, lo: -3.0, hi: 3.0 };
+        p.ga.encoding = Encoding::Binary { bits: 12, lo: -0.3, hi: 0.3 };
         p.arch = Arch::LinearGain;
         p.observation = ObservationPreset::Full;
         p
@@ -221,16 +223,26 @@ impl Preset {
     /// 0.5, Gaussian mutation of 10 % of the genes with σ falling geometrically from 0.2 to 0.01;
     /// a 9-16-2 network on the `sensors` observation.
     ///
-    /// Population and generations come from a sweep on this machine (2 vCPU, release build,
-    /// seeds 0–2, held-out J̄ on 64 roads × 10 s); see the trainer's report for the table:
-    /// 64 × 150 with 8 roads of 3 s per individual was the smallest setting that reached the
-    /// targets reliably.
+    /// Population and generations come from an experiment on the development VM (2 vCPU shared
+    /// with other builds, release build, seed 0, held-out J̄ on 64 roads × 10 s, passive 1.127,
+    /// LQR of the linear model 0.795 on this nonlinear car). Population 64, 8 roads of 3 s at 2 ms:
+    ///
+    /// | generations | held-out J̄ | CPU s (user) |
+    /// |---|---|---|
+    /// | 30  | 0.771 | 5.3  |
+    /// | 60  | 0.754 | 10.4 |
+    /// | 150 | 0.737 | 22.5 |
+    /// | 400 | 0.729 | 66.7 |
+    ///
+    /// 400 generations is the first setting of the sweep that reaches J̄ ≤ 0.73; on 2 idle cores
+    /// it needs about 35–40 s of wall time (CPU time / 2 + held-out evaluation), 60 generations
+    /// reach J̄ ≤ 0.756 in about 5 s.
     pub fn neuro() -> Self {
         Self {
             name: "neuro".into(),
             ga: GaConfig {
                 population: 64,
-                generations: 150,
+                generations: 400,
                 encoding: Encoding::Real { init: 0.3 },
                 selection: Selection::Tournament { size: 3 },
                 crossover_prob: 0.5,
@@ -750,8 +762,17 @@ pub fn lqr_policy(config: &Config) -> Option<NetPolicy> {
     Some(p)
 }
 
-/// LQR's held-out J̄, when the LQR baseline exists.
+/// LQR's held-out J̄ (the project's LQR baseline, `baselines::by_name("lqr")`; the linear-gain
+/// form [`lqr_policy`] if that fails), `None` when no LQR is available for the config.
 fn lqr_score(env: &EnvChoice, config: &Config, cars: usize, seed: u64) -> Option<f64> {
+    if let Ok((mut pol, mut c)) = crate::baselines::by_name("lqr", config) {
+        if let Some(o) = pol.requirements().observation {
+            c.observation = o;
+        }
+        if let Ok(j) = heldout(env, &c, pol.as_mut(), cars, seed) {
+            return Some(j);
+        }
+    }
     let mut pol = lqr_policy(config)?;
     let mut c = config.clone();
     c.observation = ObservationPreset::Full;

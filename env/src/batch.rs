@@ -620,7 +620,14 @@ impl VecEnv for BatchEnv {
             }
             let base = ti * LANES;
             let real = n.saturating_sub(base).min(LANES);
-            write_obs(t, real, self.config.observation, &k, &self.d.inv_scales, &mut obs[base * od..(base + real) * od]);
+            write_obs(
+                t,
+                real,
+                self.config.observation,
+                &k,
+                &self.d.inv_scales,
+                &mut obs[base * od..(base + real) * od],
+            );
         }
         self.is_reset = true;
         Ok(())

@@ -128,8 +128,11 @@ fn run_steps(env: &mut BatchEnv, seed: u64, steps: usize, action: impl Fn(usize,
     let mut bytes: Vec<u8> = obs.iter().flat_map(|v| v.to_le_bytes()).collect();
     for s in 0..steps {
         let actions: Vec<f32> = (0..n * 2).map(|k| action(s, k)).collect();
-        env.step(&actions, StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc })
-            .unwrap();
+        env.step(
+            &actions,
+            StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
+        )
+        .unwrap();
         bytes.extend(obs.iter().flat_map(|v| v.to_le_bytes()));
         bytes.extend(rew.iter().flat_map(|v| v.to_le_bytes()));
         bytes.extend(&term);
@@ -243,7 +246,8 @@ fn kernel_equals_the_scalar_reference_model() {
         let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
         for step in 0..500 {
             let a: Vec<f32> = (0..2 * n).map(|k| wiggle(step, k)).collect();
-            env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr }).unwrap();
+            env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+                .unwrap();
             for (i, (road, x)) in cars.iter_mut().enumerate() {
                 let q0 = road.current();
                 let q1 = road.advance();
@@ -356,11 +360,17 @@ fn bad_inputs_are_clear_errors() {
         .unwrap_err();
     assert!(e.to_string().contains("actions: expected 4 elements, got 3"), "{e}");
     let e = env
-        .step(&[0.0, 0.0, f32::NAN, 0.0], StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+        .step(
+            &[0.0, 0.0, f32::NAN, 0.0],
+            StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
+        )
         .unwrap_err();
     assert!(e.to_string().contains("car 1, channel 0") && e.to_string().contains("NaN"), "{e}");
     let e = env
-        .step(&[0.0, f32::INFINITY, 0.0, 0.0], StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+        .step(
+            &[0.0, f32::INFINITY, 0.0, 0.0],
+            StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
+        )
         .unwrap_err();
     assert!(e.to_string().contains("inf"), "{e}");
     let mut short = vec![0.0f32; 3];
@@ -395,8 +405,11 @@ fn observation_presets_and_scales() {
         let mut sq = vec![0.0f64; dim];
         let steps = spec.max_episode_steps as usize;
         for _ in 0..steps {
-            env.step(&vec![0.0; 2 * n], StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
-                .unwrap();
+            env.step(
+                &vec![0.0; 2 * n],
+                StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
+            )
+            .unwrap();
             for (k, v) in obs.iter().enumerate() {
                 sq[k % dim] += (*v as f64).powi(2);
             }

@@ -4,20 +4,16 @@
 use halfcar_env::model::{rk4_step, static_equilibrium, Plant, StrutInput};
 use halfcar_env::params::{ControlMode, DamperModel, RearRoad};
 use halfcar_env::road::Road;
-use halfcar_env::summary::run_constant_action;
+use halfcar_env::summary::{run_constant_action, HEADLINE};
 use halfcar_env::testdata::oracle_f64;
 use halfcar_env::{BatchEnv, Config};
 use halfcar_protocol::{EnvError, Metrics, StepBuffers, VecEnv};
 
-const RMS_KEYS: [&str; 7] = [
-    "body_acc_rms",
-    "pitch_acc_rms",
-    "passenger_acc_rms",
-    "front_travel_rms",
-    "rear_travel_rms",
-    "front_tyre_load_rms",
-    "rear_tyre_load_rms",
-];
+/// The seven RMS channels of MODEL.md §9 (the first seven headline metrics).
+const RMS_KEYS: [&str; 7] = {
+    let h = HEADLINE;
+    [h[0], h[1], h[2], h[3], h[4], h[5], h[6]]
+};
 
 fn column(m: &Metrics, key: &str) -> Vec<f64> {
     (0..m.num_envs).map(|i| m.get(i, key).unwrap()).collect()

@@ -413,26 +413,7 @@ pub fn markdown(results: &GridResults, rows: &[Row]) -> String {
     s
 }
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-
-/// Okabe–Ito colours (distinguishable with colour-vision deficiencies; no yellow on white).
-const PALETTE: [plotters::style::RGBColor; 7] = [
-    plotters::style::RGBColor(0, 114, 178),
-    plotters::style::RGBColor(213, 94, 0),
-    plotters::style::RGBColor(0, 158, 115),
-    plotters::style::RGBColor(204, 121, 167),
-    plotters::style::RGBColor(230, 159, 0),
-    plotters::style::RGBColor(86, 180, 233),
-    plotters::style::RGBColor(120, 120, 120),
-];
-
-fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT)
-            .unwrap_or_else(|_| panic!("the shipped DejaVuSans.ttf is a valid font"));
-    });
-}
+use crate::plot::{register_font, PALETTE};
 
 /// Draws J̄ versus speed, one panel per road class, one line per policy (with the 95 % interval
 /// as error bars), to a PNG (`path.png`) and an SVG (`path.svg`).

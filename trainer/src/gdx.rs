@@ -270,11 +270,17 @@ impl Gdx {
 
     /// Runs epochs until `epochs`, the goal or the minimum gradient.
     pub fn run(&mut self, shape: &MlpShape, d: &Data) {
+        self.run_observed(shape, d, |_| {});
+    }
+
+    /// [`Gdx::run`], calling `after_epoch` with the state after every epoch.
+    pub fn run_observed(&mut self, shape: &MlpShape, d: &Data, mut after_epoch: impl FnMut(&Gdx)) {
         while self.epochs < self.config.epochs
             && self.perf > self.config.goal
             && self.grad_norm() > self.config.min_grad
         {
             self.epoch(shape, d);
+            after_epoch(self);
         }
     }
 }

@@ -462,6 +462,8 @@ pub struct LogRow {
     pub std_fitness: f64,
     /// Best J̄ of the generation (on its training roads).
     pub best_j: f64,
+    /// Mean J̄ of the population (on the same roads).
+    pub mean_j: f64,
     /// Individual evaluations so far.
     pub evaluations: u64,
     /// Wall seconds since the start of the run (across resumes).
@@ -502,7 +504,8 @@ pub struct Checkpoint {
     pub champion: Option<Vec<f64>>,
 }
 
-const CHECKPOINT_FORMAT: u32 = 1;
+// 2: `LogRow::mean_j`.
+const CHECKPOINT_FORMAT: u32 = 2;
 
 /// Writes `bytes` to `path` atomically: temporary file, fsync, rename, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -558,11 +561,11 @@ impl Checkpoint {
 
 /// Writes the log as CSV (atomically; fsynced when `sync`).
 pub fn write_log(dir: &Path, log: &[LogRow], sync: bool) -> Result<()> {
-    let mut s = String::from("generation,best_fitness,mean_fitness,std_fitness,best_J,evaluations,wall_s\n");
+    let mut s = String::from("generation,best_fitness,mean_fitness,std_fitness,best_J,mean_J,evaluations,wall_s\n");
     for r in log {
         s += &format!(
-            "{},{:.6},{:.6},{:.6},{:.6},{},{:.3}\n",
-            r.generation, r.best_fitness, r.mean_fitness, r.std_fitness, r.best_j, r.evaluations, r.wall_s
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.3}\n",
+            r.generation, r.best_fitness, r.mean_fitness, r.std_fitness, r.best_j, r.mean_j, r.evaluations, r.wall_s
         );
     }
     write_atomic_sync(&dir.join("log.csv"), s.as_bytes(), sync)
@@ -625,6 +628,24 @@ pub struct FitReport {
     pub epochs: Vec<usize>,
     /// True when the test error exceeded 1.25 × the training error on an axle.
     pub overfit: bool,
+    /// Per axle, per epoch from 0 (the initial network): (train MSE, test MSE).
+    pub history: Vec<Vec<(f64, f64)>>,
+}
+
+/// Writes `bp_log.csv`: `epoch,train_mse_front,test_mse_front,train_mse_rear,test_mse_rear`
+/// (an axle that stopped early repeats its last values).
+pub fn write_bp_log(dir: &Path, fit: &FitReport) -> Result<()> {
+    let mut s = String::from("epoch,train_mse_front,test_mse_front,train_mse_rear,test_mse_rear\n");
+    let n = fit.history.iter().map(Vec::len).max().unwrap_or(0);
+    for e in 0..n {
+        s += &e.to_string();
+        for h in &fit.history {
+            let (tr, te) = h.get(e).or(h.last()).copied().unwrap_or((f64::NAN, f64::NAN));
+            s += &format!(",{tr:e},{te:e}");
+        }
+        s.push('\n');
+    }
+    write_atomic_sync(&dir.join("bp_log.csv"), s.as_bytes(), false)
 }
 
 /// Result of a run.
@@ -698,6 +719,7 @@ fn run_ga(
             mean_fitness: mean,
             std_fitness: std,
             best_j: js[best],
+            mean_j: js.iter().sum::<f64>() / js.len() as f64,
             evaluations: ck.evaluations,
             wall_s: ck.wall_s + t0.elapsed().as_secs_f64(),
         };
@@ -848,6 +870,7 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
             gain_file.save(&opts.out.join("gain.bin"))?;
             obs.note("recording (body acceleration, gain force) samples and fitting 1-10-3-1 networks (traingdx)");
             let (mut nn, fit) = fit_network(&config, &champ, spec.seed, &opts.gdx)?;
+            write_bp_log(&opts.out, &fit)?;
             let mut pcfg = config.clone();
             pcfg.observation = ObservationPreset::Paper;
             let nn_j = heldout(&spec.env, &pcfg, &mut nn, p.heldout_cars, spec.seed)?;
@@ -961,7 +984,9 @@ pub fn fit_network(config: &Config, gain: &NetPolicy, seed: u64, gcfg: &GdxConfi
             };
             let (dtr, dte) = (mk(&idx[..ntr]), mk(&idx[ntr..]));
             let mut g = Gdx::new(gcfg.clone(), &shape, inits[ax].clone(), &dtr);
-            g.run(&shape, &dtr);
+            // the test error of every epoch, for the report's error curves
+            let mut history = vec![(g.perf, gdx::mse(&shape, &g.params, &dte))];
+            g.run_observed(&shape, &dtr, |g| history.push((g.perf, gdx::mse(&shape, &g.params, &dte))));
             let test = gdx::mse(&shape, &g.params, &dte);
             let mean = dte.t.iter().sum::<f64>() / dte.t.len() as f64;
             let var = dte.t.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / dte.t.len() as f64;
@@ -976,7 +1001,7 @@ pub fn fit_network(config: &Config, gain: &NetPolicy, seed: u64, gcfg: &GdxConfi
                 out_scale: vec![(1.0 / ts_s) as f32],
                 out_offset: vec![(-ts_o / ts_s) as f32],
             };
-            (net, (g.perf, test, r2), g.epochs)
+            (net, (g.perf, test, r2), g.epochs, history)
         })
         .collect();
     let overfit = fits.iter().any(|f| f.1 .1 > OVERFIT_RATIO * f.1 .0);
@@ -985,6 +1010,7 @@ pub fn fit_network(config: &Config, gain: &NetPolicy, seed: u64, gcfg: &GdxConfi
         axes: fits.iter().map(|f| f.1).collect(),
         epochs: fits.iter().map(|f| f.2).collect(),
         overfit,
+        history: fits.iter().map(|f| f.3.clone()).collect(),
     };
     let nets = fits.into_iter().map(|f| f.0).collect();
     let req = Requirements { observation: Some(ObservationPreset::Paper), mode: Some(ControlMode::Active) };

@@ -5,7 +5,6 @@ use halfcar_env::params::ObservationPreset;
 use halfcar_env::Config;
 use halfcar_protocol::VecEnv;
 use halfcar_trainer::gdx::GdxConfig;
-use halfcar_trainer::policy::Policy;
 use halfcar_trainer::train::{self, EnvChoice, Pipeline, Preset, RunSpec, Silent, TrainOptions};
 use std::path::PathBuf;
 
@@ -110,7 +109,7 @@ fn short_run_beats_passive_and_its_policy_file_loads() {
     assert_eq!(json["networks"][0], "9-16-2");
     assert_eq!(json["heldout_j"].as_f64().unwrap(), res.heldout_j);
     let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
-    assert!(log.starts_with("generation,best_fitness,mean_fitness,std_fitness,best_J,evaluations,wall_s"));
+    assert!(log.starts_with("generation,best_fitness,mean_fitness,std_fitness,best_J,mean_J,evaluations,wall_s"));
     assert_eq!(log.lines().count(), 16);
     // the loaded policy reproduces the held-out score
     let mut pol = halfcar_trainer::policy_file::load(&dir.join("policy.bin")).unwrap();

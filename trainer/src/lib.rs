@@ -13,6 +13,8 @@ pub mod eval;
 pub mod ga;
 pub mod gdx;
 pub mod mlp;
+pub mod plot;
 pub mod policy;
 pub mod policy_file;
+pub mod report;
 pub mod train;

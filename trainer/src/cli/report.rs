@@ -1,10 +1,72 @@
-//! `halfcar-train report` (not built yet: its issue is open).
+//! `halfcar-train report`: the paper's Figs. 5–10, Table 1 and spectra for a policy against a
+//! baseline on the same roads, plus the training curves of a trained policy; see
+//! [`crate::report`].
+//!
+//! ```text
+//! halfcar-train report --policy lqr --out reports/lqr
+//! halfcar-train report --policy runs/neuro-neuro-seed0/policy.bin --set road.class=D
+//! ```
+
+use crate::report::{write_report, ReportOptions};
+use halfcar_env::Config;
+use std::path::PathBuf;
 
 /// Arguments of `halfcar-train report`.
 #[derive(clap::Args, Debug)]
-pub struct ReportArgs {}
+pub struct ReportArgs {
+    /// The policy, as in `evaluate`: a baseline name (optionally NAME@MODE:c=GAIN:alpha=A) or a
+    /// trained policy file (its folder's log.csv / bp_log.csv add the training curves).
+    #[arg(long)]
+    pub policy: String,
+    /// The controller it is compared with ("before control").
+    #[arg(long, default_value = "passive")]
+    pub baseline: String,
+    /// TOML config file (MODEL.md defaults when absent).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Config overrides `section.key=value` (repeatable), e.g. `--set road.class=D`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Road seed (car i drives stream seed + i; both controllers meet the same roads).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Cars of the table (as `evaluate --cars`).
+    #[arg(long, default_value_t = 64)]
+    pub cars: usize,
+    /// Cars recorded for the time responses (car 0) and averaged in the spectra.
+    #[arg(long, default_value_t = 8)]
+    pub trace_cars: usize,
+    /// Seconds of time response shown after the warm-up.
+    #[arg(long, default_value_t = 5.0)]
+    pub window: f64,
+    /// Folder of a training run (log.csv, bp_log.csv, policy.json); default: the policy file's.
+    #[arg(long)]
+    pub run: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "report")]
+    pub out: PathBuf,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
 
 /// Runs the subcommand.
-pub fn run(_args: ReportArgs) -> anyhow::Result<()> {
-    anyhow::bail!("halfcar-train report is not implemented yet")
+pub fn run(args: ReportArgs) -> anyhow::Result<()> {
+    let config = Config::load(args.config.as_deref(), &args.set)?;
+    let mut opts = ReportOptions::new(args.policy, config, args.out);
+    opts.baseline = args.baseline;
+    opts.seed = args.seed;
+    opts.cars = args.cars;
+    opts.trace_cars = args.trace_cars;
+    opts.window = args.window;
+    opts.run_dir = args.run;
+    let quiet = args.quiet;
+    let r = write_report(&opts, |m| {
+        if !quiet {
+            eprintln!("report: {m}");
+        }
+    })?;
+    let md = r.files.iter().find(|p| p.ends_with("report.md")).cloned().unwrap_or_default();
+    println!("wrote {} files; open {}", r.files.len(), md.display());
+    Ok(())
 }

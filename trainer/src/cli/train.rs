@@ -74,6 +74,10 @@ pub struct TrainArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    /// Skip the report (figures, Table 1, spectra, training curves) written to OUT/report at
+    /// the end of the run.
+    #[arg(long)]
+    no_report: bool,
 }
 
 /// Progress on stderr: an indicatif bar on a terminal, a line every 10 % otherwise.
@@ -270,5 +274,23 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let mut progress = Progress { bar: None, quiet: args.quiet, last_pct: 0 };
     let res = train::train(&opts, &mut progress)?;
     print!("{}", summary(&res, &out));
+    if !res.interrupted && !args.no_report {
+        // on the run's held-out roads, so that the report does not show roads the GA trained on
+        let config = Config::from_json_str(&opts.spec.config_json)?;
+        let mut ro =
+            crate::report::ReportOptions::new(out.join("policy.bin").display().to_string(), config, out.join("report"));
+        ro.seed = train::heldout_seed(opts.spec.seed);
+        ro.run_dir = Some(out.clone());
+        let quiet = args.quiet;
+        let r = crate::report::write_report(&ro, |m| {
+            if !quiet {
+                eprintln!("report: {m}");
+            }
+        })
+        .context("training finished and policy.bin is saved, but the report failed")?;
+        if let Some(md) = r.files.iter().find(|p| p.ends_with("report.md")) {
+            println!("report: {}", md.display());
+        }
+    }
     Ok(())
 }

@@ -1,0 +1,298 @@
+//! `halfcar-train report` and the report at the end of `train`, end to end through the binary:
+//! every file is written, the PNGs decode at the chart size, the SVGs hold the series they should,
+//! Table 1 carries exactly the numbers of `evaluate --json`, and the recorded time responses are
+//! the signals the env's metrics are computed from.
+
+use halfcar_env::Config;
+use halfcar_trainer::report::{record_trace, TABLE_ROWS};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_halfcar-train");
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("halfcar-report-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn run(args: &[&str]) -> String {
+    let out = Command::new(BIN).args(args).output().expect("halfcar-train runs");
+    assert!(
+        out.status.success(),
+        "halfcar-train {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// The time responses and spectra every report has.
+const COMMON: [&str; 9] = [
+    "fig05_body_acc",
+    "fig06_pitch_acc",
+    "fig07_passenger_acc",
+    "fig08_front_travel",
+    "fig09_front_tyre_load",
+    "fig10_rear_tyre_load",
+    "psd_body_acc",
+    "psd_passenger_acc",
+    "road_psd",
+];
+
+fn figures(extra: &[&'static str]) -> Vec<&'static str> {
+    COMMON.iter().chain(extra).copied().collect()
+}
+
+fn png_size(p: &Path) -> (u32, u32) {
+    let f = std::fs::File::open(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let mut r = png::Decoder::new(std::io::BufReader::new(f)).read_info().expect("a PNG");
+    let mut buf = vec![0; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf).expect("the PNG decodes");
+    (info.width, info.height)
+}
+
+fn check_files(dir: &Path, extra: &[&'static str]) {
+    for f in ["report.md", "table1.md", "table1.csv", "evaluation.json", "traces.csv", "config.toml"] {
+        assert!(dir.join(f).is_file(), "{f} missing in {}", dir.display());
+    }
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for stem in figures(extra) {
+        assert_eq!(png_size(&dir.join(format!("{stem}.png"))), (900, 480), "{stem}.png");
+        let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{stem}.svg is not a whole SVG");
+        assert!(md.contains(&format!("]({stem}.png)")), "report.md does not embed {stem}.png");
+    }
+    // in the paper's order: Figs. 5-10, then Table 1, then the spectra
+    let pos = |s: &str| md.find(s).unwrap_or_else(|| panic!("report.md lacks {s}"));
+    assert!(pos("fig05_body_acc.png") < pos("fig10_rear_tyre_load.png"));
+    assert!(pos("fig10_rear_tyre_load.png") < pos("## Table 1"));
+    assert!(pos("## Table 1") < pos("psd_body_acc.png"));
+    assert!(md.contains(&std::fs::read_to_string(dir.join("table1.md")).unwrap()), "report.md embeds table1.md");
+}
+
+/// The cells of a CSV row whose cells may be quoted (no quotes inside quoted cells here).
+fn cells(line: &str) -> Vec<String> {
+    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+    for ch in line.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            ',' if !quoted => out.push(std::mem::take(&mut cur)),
+            c => cur.push(c),
+        }
+    }
+    out.push(cur);
+    out
+}
+
+/// `table1.csv` as (key, before, after), the numbers' text as written.
+fn table(dir: &Path) -> Vec<(String, String, String)> {
+    let text = std::fs::read_to_string(dir.join("table1.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("metric,label,unit,before,after,improvement_pct"));
+    lines
+        .map(|l| {
+            let c = cells(l);
+            assert_eq!(c.len(), 6, "{l}");
+            (c[0].clone(), c[3].clone(), c[4].clone())
+        })
+        .collect()
+}
+
+/// Table 1's before/after columns equal `evaluate --json` for the baseline and the policy, run
+/// from the report folder with its `config.toml`, as report.md says.
+fn check_table_against_evaluate(dir: &Path, policy: &str, baseline: &str, cars: &str, seed: &str) {
+    let rows = table(dir);
+    assert_eq!(rows.len(), TABLE_ROWS.len());
+    let cfg = dir.join("config.toml");
+    let cfg = cfg.to_str().unwrap();
+    let eval = |p: &str| -> serde_json::Value {
+        let out = run(&["evaluate", "--config", cfg, "--policy", p, "--cars", cars, "--seed", seed, "--json"]);
+        serde_json::from_str(out.trim()).expect("evaluate --json prints JSON")
+    };
+    let (after, before) = (eval(policy), eval(baseline));
+    for (key, b, a) in rows {
+        for (col, json) in [(&b, &before), (&a, &after)] {
+            let want = &json[key.as_str()];
+            match want {
+                // exactly the same value: the CSV keeps serde_json's shortest round-trip digits
+                serde_json::Value::Number(n) => {
+                    assert_eq!(col.parse::<f64>().unwrap(), n.as_f64().unwrap(), "{key}: table {col} vs evaluate {n}")
+                }
+                serde_json::Value::String(t) => assert_eq!(col, t, "{key}"),
+                other => panic!("{key}: unexpected JSON {other}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn report_for_a_tiny_trained_policy_has_every_file_and_evaluates_numbers() {
+    let run_dir = tmp("neuro");
+    let out = run(&[
+        "train",
+        "--generations",
+        "3",
+        "--population",
+        "8",
+        "--roads",
+        "4",
+        "--train-duration",
+        "1",
+        "--set",
+        "sim.duration=3",
+        "--seed",
+        "5",
+        "--quiet",
+        "--out",
+        run_dir.to_str().unwrap(),
+    ]);
+    let rep = run_dir.join("report");
+    assert!(out.contains("report: "), "train announces its report:\n{out}");
+    check_files(&rep, &["convergence"]);
+    let log = std::fs::read_to_string(run_dir.join("log.csv")).unwrap();
+    assert!(log.lines().next().unwrap().contains("best_J,mean_J"));
+
+    // the convergence plot draws best and mean J, and the passive and LQR levels from policy.json
+    let svg = std::fs::read_to_string(rep.join("convergence.svg")).unwrap();
+    for label in ["best of the generation", "population mean", "passive (held-out roads)", "LQR (held-out roads)"] {
+        assert!(svg.contains(label), "convergence.svg lacks {label:?}");
+    }
+
+    // `train` reports on the run's held-out roads: the table is evaluate's for that seed
+    let seed = halfcar_trainer::train::heldout_seed(5).to_string();
+    let policy = run_dir.join("policy.bin");
+    check_table_against_evaluate(&rep, policy.to_str().unwrap(), "passive", "64", &seed);
+
+    // the time responses: baseline dashed (many short segments), policy solid, both labelled
+    let svg = std::fs::read_to_string(rep.join("fig05_body_acc.svg")).unwrap();
+    assert!(svg.contains("before control: passive") && svg.contains("after control: GA neuro"));
+    let strokes = |c: &str| svg.matches(&format!("stroke=\"{c}\"")).count();
+    assert!(strokes("#0072B2") >= 2, "the policy's solid line and its legend sample");
+    assert!(strokes("#282828") > 50, "the baseline's dashed line is drawn as many segments");
+    assert!(svg.contains("time (s)") && svg.contains("acceleration (m/s²)"), "axes are labelled with units");
+    // spectra: both controllers and the Wk weighting; the road against the ISO 8608 classes
+    let svg = std::fs::read_to_string(rep.join("psd_passenger_acc.svg")).unwrap();
+    assert!(svg.contains("before: passive") && svg.contains("after: GA neuro") && svg.contains("|Wk(f)|"));
+    let svg = std::fs::read_to_string(rep.join("road_psd.svg")).unwrap();
+    assert!(svg.contains("generated road") && svg.contains("model:"));
+    assert!(svg.lines().any(|l| l.trim() == "D"), "the ISO 8608 class letters are drawn");
+    let _ = std::fs::remove_dir_all(&run_dir);
+}
+
+#[test]
+fn report_of_a_ga_bp_run_draws_the_backprop_error_curves() {
+    let run_dir = tmp("gabp");
+    run(&[
+        "train",
+        "--pipeline",
+        "ga-bp",
+        "--generations",
+        "2",
+        "--population",
+        "6",
+        "--roads",
+        "4",
+        "--train-duration",
+        "1",
+        "--epochs",
+        "40",
+        "--set",
+        "sim.duration=3",
+        "--quiet",
+        "--out",
+        run_dir.to_str().unwrap(),
+    ]);
+    let rep = run_dir.join("report");
+    check_files(&rep, &["convergence", "bp_errors"]);
+    let bp = std::fs::read_to_string(run_dir.join("bp_log.csv")).unwrap();
+    let lines: Vec<&str> = bp.lines().collect();
+    assert_eq!(lines[0], "epoch,train_mse_front,test_mse_front,train_mse_rear,test_mse_rear");
+    assert_eq!(lines.len(), 1 + 41, "epoch 0 (the initial network) and 40 epochs");
+    let svg = std::fs::read_to_string(rep.join("bp_errors.svg")).unwrap();
+    for label in
+        ["front network, train MSE", "front network, test MSE", "rear network, train MSE", "rear network, test MSE"]
+    {
+        assert!(svg.contains(label), "bp_errors.svg lacks {label:?}");
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+}
+
+#[test]
+fn report_against_another_baseline_matches_evaluate() {
+    let dir = tmp("lqr-vs-skyhook");
+    let d = dir.to_str().unwrap();
+    run(&[
+        "report",
+        "--policy",
+        "lqr",
+        "--baseline",
+        "skyhook",
+        "--set",
+        "road.class=D",
+        "--set",
+        "sim.duration=4",
+        "--cars",
+        "8",
+        "--seed",
+        "3",
+        "--trace-cars",
+        "2",
+        "--out",
+        d,
+        "--quiet",
+    ]);
+    check_files(&dir, &[]);
+    assert!(!dir.join("convergence.png").exists(), "a baseline has no training curves");
+    check_table_against_evaluate(&dir, "lqr", "skyhook", "8", "3");
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("class D"), "the road is named");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn report_rejects_bad_options_by_name() {
+    let dir = tmp("bad");
+    let out = Command::new(BIN)
+        .args(["report", "--policy", "lqr", "--window", "0", "--out", dir.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("window = 0 is out of range"), "{err}");
+    let out =
+        Command::new(BIN).args(["report", "--policy", "nonsense", "--out", dir.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown policy \"nonsense\""));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The traces are the env's own signals: the RMS about the mean of car 0's recorded channels
+/// after the warm-up equals the env's metric of the same car. With one physics step per control
+/// step the samples are the same; only the summation differs (running sums in the env, a
+/// two-pass mean here), so 1e-9 relative covers the rounding of ~10⁴ f64 additions.
+#[test]
+fn traces_reproduce_the_env_metrics() {
+    let mut config = Config::default();
+    config.sim.duration = 3.0;
+    for policy in ["lqr", "skyhook@semi_active", "passive"] {
+        let (t, m) = record_trace(policy, &config, 7, 3).unwrap();
+        for car in 0..3 {
+            for (ch, metric) in [
+                ("body_acc", "body_acc_rms"),
+                ("pitch_acc", "pitch_acc_rms"),
+                ("passenger_acc", "passenger_acc_rms"),
+                ("front_travel", "front_travel_rms"),
+                ("rear_travel", "rear_travel_rms"),
+                ("front_tyre_load", "front_tyre_load_rms"),
+                ("rear_tyre_load", "rear_tyre_load_rms"),
+            ] {
+                let x = &t.channel(ch, car)[t.warmup_steps..];
+                let mean = x.iter().sum::<f64>() / x.len() as f64;
+                let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+                let want = m.get(car, metric).unwrap();
+                assert!((rms / want - 1.0).abs() < 1e-9, "{policy} car {car} {ch}: trace {rms} vs env {want}");
+            }
+        }
+    }
+}

@@ -423,6 +423,44 @@ impl BatchEnv {
     fn num_cars(&self) -> usize {
         self.spec.num_envs
     }
+
+    /// [`VecEnv::reset`] with car `i` on random stream `seed + stream_of(i)` instead of
+    /// `seed + i`: several cars can drive the same road (the GA puts a whole generation in one
+    /// batch, every individual on the same K roads). `stream_of = |i| i` is `reset`.
+    pub fn reset_streams(
+        &mut self,
+        seed: u64,
+        stream_of: &dyn Fn(usize) -> u64,
+        obs: &mut [f32],
+    ) -> Result<(), EnvError> {
+        let n = self.num_cars();
+        let od = self.spec.obs_dim;
+        if obs.len() != n * od {
+            return Err(EnvError::WrongLength { what: "obs", expected: n * od, got: obs.len() });
+        }
+        self.pos = 0;
+        let k = self.d.kernel;
+        for (ti, t) in self.tiles.iter_mut().enumerate() {
+            for l in 0..LANES {
+                let car = ti * LANES + l;
+                t.rng[l] = rng::stream_state(seed, stream_of(car));
+                reset_lane(t, l, &k, 0);
+                t.clear_metrics(l);
+            }
+            let base = ti * LANES;
+            let real = n.saturating_sub(base).min(LANES);
+            write_obs(
+                t,
+                real,
+                self.config.observation,
+                &k,
+                &self.d.inv_scales,
+                &mut obs[base * od..(base + real) * od],
+            );
+        }
+        self.is_reset = true;
+        Ok(())
+    }
 }
 
 /// Starts a new episode in lane `l` of tile `t` (stream state already set).
@@ -605,33 +643,7 @@ impl VecEnv for BatchEnv {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
-        let n = self.num_cars();
-        let od = self.spec.obs_dim;
-        if obs.len() != n * od {
-            return Err(EnvError::WrongLength { what: "obs", expected: n * od, got: obs.len() });
-        }
-        self.pos = 0;
-        let k = self.d.kernel;
-        for (ti, t) in self.tiles.iter_mut().enumerate() {
-            for l in 0..LANES {
-                let car = ti * LANES + l;
-                t.rng[l] = rng::stream_state(seed, car as u64);
-                reset_lane(t, l, &k, 0);
-                t.clear_metrics(l);
-            }
-            let base = ti * LANES;
-            let real = n.saturating_sub(base).min(LANES);
-            write_obs(
-                t,
-                real,
-                self.config.observation,
-                &k,
-                &self.d.inv_scales,
-                &mut obs[base * od..(base + real) * od],
-            );
-        }
-        self.is_reset = true;
-        Ok(())
+        self.reset_streams(seed, &|car| car as u64, obs)
     }
 
     fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {

@@ -347,13 +347,11 @@ impl EnvChoice {
         }
     }
 
-    /// An env of `n` cars.
+    /// An env of `n` cars ([`crate::envs::make_env`]).
     pub fn make(&self, config: &Config, n: usize) -> Result<Box<dyn VecEnv>> {
         match self {
             EnvChoice::Local => Ok(Box::new(BatchEnv::new(config.clone(), n)?)),
-            EnvChoice::Spec(s) => bail!(
-                "--env {s}: only `local` is available in this build (the env factory for ipc:NAME is not built yet)"
-            ),
+            EnvChoice::Spec(s) => crate::envs::make_env(s, config, n),
         }
     }
 }
@@ -377,11 +375,7 @@ pub fn episode_j(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Re
             *d |= t != 0;
         }
     }
-    let m = env.metrics()?;
-    let c = m.column("J").context("the env reports no metric J")?;
-    let k = m.names.len();
-    let s: f64 = (0..n).map(|i| if dead[i] { DIVERGED_J } else { m.values[i * k + c].min(DIVERGED_J) }).sum();
-    Ok(s / n as f64)
+    Ok(car_js(&env.metrics()?, &dead)?.iter().sum::<f64>() / n as f64)
 }
 
 /// Evaluates a generation on common roads.
@@ -392,18 +386,37 @@ pub trait Evaluator {
     fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<f64>>;
 }
 
-/// In-process: one K-car [`BatchEnv`] per individual, individuals in parallel on rayon.
+/// Per-car J̄ of an episode's metrics, a car that terminated (diverged) or exceeded it scoring
+/// [`DIVERGED_J`].
+fn car_js(m: &halfcar_protocol::Metrics, dead: &[bool]) -> Result<Vec<f64>> {
+    let c = m.column("J").context("the env reports no metric J")?;
+    let k = m.names.len();
+    Ok(dead
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| if d { DIVERGED_J } else { m.values[i * k + c].min(DIVERGED_J) })
+        .collect())
+}
+
+/// In-process: a generation in a few big [`BatchEnv`]s, one per worker thread, each holding
+/// its share of the individuals × K cars, with car `j·K + r` of a batch on road `r` (every
+/// individual on the same K roads). Each batch steps all its cars at once (64-car tiles instead
+/// of one 8-car env per individual) while each individual's network drives its K rows.
+///
+/// A car's trajectory does not depend on its batch or lane, so the J̄ of every individual equals
+/// what a K-car env of its own gives, bit for bit, on any number of threads.
 pub struct LocalEvaluator {
-    envs: Vec<BatchEnv>,
+    config: Config,
+    roads: usize,
+    groups: Vec<BatchEnv>,
     spec: EnvSpec,
 }
 
 impl LocalEvaluator {
-    /// Envs of `roads` cars with `config`.
+    /// Evaluates on `roads` cars per individual with `config`.
     pub fn new(config: &Config, roads: usize) -> Result<Self> {
-        let env = BatchEnv::new(config.clone(), roads)?;
-        let spec = env.spec().clone();
-        Ok(Self { envs: vec![env], spec })
+        let spec = BatchEnv::new(config.clone(), roads)?.spec().clone();
+        Ok(Self { config: config.clone(), roads, groups: Vec::new(), spec })
     }
 }
 
@@ -412,17 +425,61 @@ impl Evaluator for LocalEvaluator {
         &self.spec
     }
     fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<f64>> {
-        while self.envs.len() < policies.len() {
-            let e = self.envs[0].clone();
-            self.envs.push(e);
-        }
+        let k = self.roads;
         let n = policies.len();
-        self.envs[..n]
+        let groups = rayon::current_num_threads().clamp(1, n.max(1));
+        let per = n.div_ceil(groups);
+        let sizes: Vec<usize> = policies.chunks(per).map(|c| c.len()).collect();
+        self.groups.truncate(sizes.len());
+        for (g, &m) in sizes.iter().enumerate() {
+            if self.groups.get(g).is_none_or(|e| e.spec().num_envs != m * k) {
+                let env = BatchEnv::new(self.config.clone(), m * k)?;
+                if g < self.groups.len() {
+                    self.groups[g] = env;
+                } else {
+                    self.groups.push(env);
+                }
+            }
+        }
+        let spec = &self.spec;
+        let js: Vec<Result<Vec<f64>>> = self
+            .groups
             .par_iter_mut()
-            .zip(policies.par_iter_mut())
+            .zip(policies.par_chunks_mut(per))
             .with_max_len(1)
-            .map(|(env, pol)| episode_j(env, pol, seed))
-            .collect()
+            .map(|(env, pols)| {
+                let cars = pols.len() * k;
+                let (od, ad) = (spec.obs_dim, spec.act_dim);
+                let mut obs = vec![0.0f32; cars * od];
+                let mut act = vec![0.0f32; cars * ad];
+                let (mut rew, mut term, mut trunc) = (vec![0.0f32; cars], vec![0u8; cars], vec![0u8; cars]);
+                let mut dead = vec![false; cars];
+                env.reset_streams(seed, &|car| (car % k) as u64, &mut obs)?;
+                for p in pols.iter_mut() {
+                    p.reset(spec);
+                }
+                for _ in 0..spec.max_episode_steps {
+                    for (j, p) in pols.iter_mut().enumerate() {
+                        p.act(spec, &obs[j * k * od..(j + 1) * k * od], &mut act[j * k * ad..(j + 1) * k * ad]);
+                    }
+                    env.step(
+                        &act,
+                        StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
+                    )?;
+                    for (d, &t) in dead.iter_mut().zip(&term) {
+                        *d |= t != 0;
+                    }
+                }
+                let per_car = car_js(&env.metrics()?, &dead)?;
+                // the mean of each individual's K cars, summed in car order as `episode_j` does
+                Ok(per_car.chunks(k).map(|c| c.iter().sum::<f64>() / k as f64).collect())
+            })
+            .collect();
+        let mut out = Vec::with_capacity(n);
+        for j in js {
+            out.extend(j?);
+        }
+        Ok(out)
     }
 }
 
@@ -853,9 +910,17 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
     let req = requirements(p, &config);
     let mut champ = p.arch.policy(od, &champion, req, &format!("GA {} ({})", p.name, p.arch.describe(od)));
     obs.note("evaluating on held-out roads");
-    let champ_j = heldout(&spec.env, &ecfg, &mut champ, p.heldout_cars, spec.seed)?;
-    let passive_j = heldout(&spec.env, &ecfg, &mut Passive, p.heldout_cars, spec.seed)?;
-    let lqr_j = lqr_score(&spec.env, &config, p.heldout_cars, spec.seed);
+    // the three held-out runs are independent (each a batch of `heldout_cars` cars, one tile
+    // wide at the default 64): in-process side by side; remote sessions one after the other
+    let run_champ = |c: &mut NetPolicy| heldout(&spec.env, &ecfg, c, p.heldout_cars, spec.seed);
+    let run_passive = || heldout(&spec.env, &ecfg, &mut Passive, p.heldout_cars, spec.seed);
+    let run_lqr = || lqr_score(&spec.env, &config, p.heldout_cars, spec.seed);
+    let ((champ_j, passive_j), lqr_j) = if spec.env == EnvChoice::Local {
+        rayon::join(|| rayon::join(|| run_champ(&mut champ), run_passive), run_lqr)
+    } else {
+        ((run_champ(&mut champ), run_passive()), run_lqr())
+    };
+    let (champ_j, passive_j) = (champ_j?, passive_j?);
     let mut scores = vec![
         Score { name: "passive".into(), observation: "-".into(), j: Some(passive_j) },
         Score { name: "LQR".into(), observation: "full".into(), j: lqr_j },

@@ -42,8 +42,12 @@ pub fn fast_exp(x: f32) -> f32 {
     let ni = t.to_bits().wrapping_sub(MAGIC.to_bits());
     // Cody–Waite split of ln 2 keeps r exact to f32 precision.
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
-    // e^r on |r| ≤ ln2/2: degree-6 Taylor (remainder < 3e-8)
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    // e^r on |r| ≤ ln2/2: degree-6 Taylor (remainder < 3e-8), in Estrin's form: three levels of
+    // independent products instead of Horner's six dependent multiply-adds (the sigmoid's
+    // latency bounds the forward pass)
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let p = ((1.0 + r) + r2 * (0.5 + r * (1.0 / 6.0))) + r4 * ((1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0));
     let bits = ni.wrapping_add(127) << 23;
     p * f32::from_bits(bits)
 }
@@ -150,6 +154,8 @@ impl Mlp {
 pub struct Scratch {
     a: Vec<[f32; TILE]>,
     b: Vec<[f32; TILE]>,
+    /// Per network input: observation channel, scale, offset.
+    maps: Vec<(usize, f32, f32)>,
 }
 
 /// Forward pass of one tile already in SoA form in `s.a[0..inputs]`; leaves the outputs in `s.a`.
@@ -173,12 +179,15 @@ fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
                     acc[k] += wi * x[k];
                 }
             }
-            if act == Activation::Bipolar {
-                for v in acc.iter_mut() {
-                    *v = bipolar(*v);
-                }
-            }
             out[j] = acc;
+        }
+        // the sigmoid over the whole layer at once: its `exp` is a long dependent chain, and the
+        // layer's neurons give the core independent chains to overlap (one neuron at a time left
+        // it waiting on latency: the forward pass was a third of a `paper` training run)
+        if act == Activation::Bipolar {
+            for v in out.as_flattened_mut() {
+                *v = bipolar(*v);
+            }
         }
         std::mem::swap(&mut s.a, &mut s.b);
     }
@@ -276,20 +285,21 @@ impl NetPolicy {
             let width = net.mlp.shape.layers.iter().copied().max().unwrap();
             s.a.resize(width.max(s.a.len()), [0.0; TILE]);
             s.b.resize(width.max(s.b.len()), [0.0; TILE]);
+            // per input: channel, scale (with the env adaptation), offset
+            let adapt = &self.adapt;
+            s.maps.clear();
+            s.maps.extend((0..ni).map(|i| {
+                let c = net.inputs[i];
+                (c, net.in_scale[i] * adapt.get(c).copied().unwrap_or(1.0), net.in_offset[i])
+            }));
             let mut base = 0;
             while base < n {
                 let m = (n - base).min(TILE);
-                for i in 0..ni {
-                    let (c, mut sc, of) = (net.inputs[i], net.in_scale[i], net.in_offset[i]);
-                    if let Some(a) = self.adapt.get(c) {
-                        sc *= a;
-                    }
-                    let col = &mut s.a[i];
-                    for k in 0..m {
-                        col[k] = obs[(base + k) * obs_dim + c] * sc + of;
-                    }
-                    for v in col[m..].iter_mut() {
-                        *v = 0.0;
+                let rows = &obs[base * obs_dim..(base + m) * obs_dim];
+                for (col, &(c, sc, of)) in s.a.iter_mut().zip(&s.maps) {
+                    *col = [0.0; TILE];
+                    for (v, row) in col.iter_mut().zip(rows.chunks_exact(obs_dim)) {
+                        *v = row[c] * sc + of;
                     }
                 }
                 forward_tile(&net.mlp, s);

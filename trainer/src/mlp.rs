@@ -13,6 +13,7 @@
 
 use crate::policy::{Policy, Requirements};
 use halfcar_protocol::EnvSpec;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Cars per forward tile (8 f32: one AVX register; a generation's K = 8 roads fill one tile).
@@ -279,41 +280,65 @@ impl NetPolicy {
     /// Actions for `n` cars, observations row-major with `obs_dim` channels, `act_dim` actions.
     pub fn forward(&mut self, obs: &[f32], obs_dim: usize, actions: &mut [f32], act_dim: usize) {
         let n = obs.len() / obs_dim.max(1);
-        let s = &mut self.scratch;
-        for net in &self.nets {
-            let ni = net.inputs.len();
-            let width = net.mlp.shape.layers.iter().copied().max().unwrap();
-            s.a.resize(width.max(s.a.len()), [0.0; TILE]);
-            s.b.resize(width.max(s.b.len()), [0.0; TILE]);
-            // per input: channel, scale (with the env adaptation), offset
-            let adapt = &self.adapt;
-            s.maps.clear();
-            s.maps.extend((0..ni).map(|i| {
-                let c = net.inputs[i];
-                (c, net.in_scale[i] * adapt.get(c).copied().unwrap_or(1.0), net.in_offset[i])
-            }));
-            let mut base = 0;
-            while base < n {
-                let m = (n - base).min(TILE);
-                let rows = &obs[base * obs_dim..(base + m) * obs_dim];
-                for (col, &(c, sc, of)) in s.a.iter_mut().zip(&s.maps) {
-                    *col = [0.0; TILE];
-                    for (v, row) in col.iter_mut().zip(rows.chunks_exact(obs_dim)) {
-                        *v = row[c] * sc + of;
-                    }
+        if n < PAR_MIN_CARS || rayon::current_num_threads() == 1 {
+            return forward_cars(&self.nets, &self.adapt, &mut self.scratch, obs, obs_dim, actions, act_dim);
+        }
+        // large batches on the thread pool (a car's actions do not depend on its chunk)
+        let (nets, adapt) = (&self.nets, &self.adapt);
+        obs.par_chunks(PAR_CHUNK_CARS * obs_dim)
+            .zip(actions.par_chunks_mut(PAR_CHUNK_CARS * act_dim))
+            .for_each_init(Scratch::default, |s, (o, a)| forward_cars(nets, adapt, s, o, obs_dim, a, act_dim));
+    }
+}
+
+/// Batches of at least this many cars are split across the thread pool.
+pub const PAR_MIN_CARS: usize = 1024;
+/// Cars per parallel chunk (a multiple of [`TILE`]).
+const PAR_CHUNK_CARS: usize = 512;
+
+/// The forward pass of `nets` over the cars of `obs` (row-major, `obs_dim` channels), tile by tile.
+fn forward_cars(
+    nets: &[Net],
+    adapt: &[f32],
+    s: &mut Scratch,
+    obs: &[f32],
+    obs_dim: usize,
+    actions: &mut [f32],
+    act_dim: usize,
+) {
+    let n = obs.len() / obs_dim.max(1);
+    for net in nets {
+        let ni = net.inputs.len();
+        let width = net.mlp.shape.layers.iter().copied().max().unwrap();
+        s.a.resize(width.max(s.a.len()), [0.0; TILE]);
+        s.b.resize(width.max(s.b.len()), [0.0; TILE]);
+        // per input: channel, scale (with the env adaptation), offset
+        s.maps.clear();
+        s.maps.extend((0..ni).map(|i| {
+            let c = net.inputs[i];
+            (c, net.in_scale[i] * adapt.get(c).copied().unwrap_or(1.0), net.in_offset[i])
+        }));
+        let mut base = 0;
+        while base < n {
+            let m = (n - base).min(TILE);
+            let rows = &obs[base * obs_dim..(base + m) * obs_dim];
+            for (col, &(c, sc, of)) in s.a.iter_mut().zip(&s.maps) {
+                *col = [0.0; TILE];
+                for (v, row) in col.iter_mut().zip(rows.chunks_exact(obs_dim)) {
+                    *v = row[c] * sc + of;
                 }
-                forward_tile(&net.mlp, s);
-                for (j, &ch) in net.outputs.iter().enumerate() {
-                    let (sc, of) = (net.out_scale[j], net.out_offset[j]);
-                    let col = &s.a[j];
-                    for k in 0..m {
-                        actions[(base + k) * act_dim + ch] = (col[k] * sc + of).clamp(-1.0, 1.0);
-                    }
-                }
-                // restore the layout for the next tile: forward_tile swapped a/b an odd/even number
-                // of times, which does not matter since inputs are rewritten into `a` each tile.
-                base += m;
             }
+            forward_tile(&net.mlp, s);
+            for (j, &ch) in net.outputs.iter().enumerate() {
+                let (sc, of) = (net.out_scale[j], net.out_offset[j]);
+                let col = &s.a[j];
+                for k in 0..m {
+                    actions[(base + k) * act_dim + ch] = (col[k] * sc + of).clamp(-1.0, 1.0);
+                }
+            }
+            // forward_tile swapped a/b an odd or even number of times, which does not matter:
+            // the inputs are rewritten into `a` each tile
+            base += m;
         }
     }
 }
@@ -358,7 +383,8 @@ mod tests {
         let mlp = Mlp::new(shape, params);
         let net = Net::plain(mlp.clone(), vec![0, 1, 2], vec![0, 1]);
         let mut pol = NetPolicy::new(vec![net], Requirements::default(), "t");
-        for n in [1usize, 15, 16, 17, 40] {
+        // the last size takes the parallel path (chunks of PAR_CHUNK_CARS on the thread pool)
+        for n in [1usize, 15, 16, 17, 40, PAR_MIN_CARS + 1001] {
             let obs: Vec<f32> = (0..n * 3).map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.3).collect();
             let mut act = vec![0.0f32; n * 2];
             pol.forward(&obs, 3, &mut act, 2);

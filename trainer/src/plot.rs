@@ -281,35 +281,29 @@ impl Chart {
                 };
             }};
         }
-        let mut labelled = false;
         // on a log axis, values below the range would be drawn on the bottom line as if zero
         let ylo = if self.y.log { self.y.range.0 } else { f64::NEG_INFINITY };
-        for s in &self.series {
-            let style = ShapeStyle { color: s.color.to_rgba(), filled: false, stroke_width: s.width };
-            let pts = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite() && p.1 >= ylo);
-            let anno = match s.stroke {
-                Stroke::Solid => chart.draw_series(LineSeries::new(pts, style)).map_err(err)?,
-                Stroke::Dashed => chart.draw_series(DashedLineSeries::new(pts, 9, 5, style)).map_err(err)?,
-                Stroke::Dotted => chart.draw_series(DashedLineSeries::new(pts, 2, 4, style)).map_err(err)?,
+        let mut labelled = false;
+        // the primary and the secondary series differ only in the method that draws them
+        macro_rules! draw_all {
+            ($series:expr, $draw:ident, $floor:expr) => {
+                for s in $series {
+                    let style = ShapeStyle { color: s.color.to_rgba(), filled: false, stroke_width: s.width };
+                    let pts = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite() && p.1 >= $floor);
+                    let anno = match s.stroke {
+                        Stroke::Solid => chart.$draw(LineSeries::new(pts, style)).map_err(err)?,
+                        Stroke::Dashed => chart.$draw(DashedLineSeries::new(pts, 9, 5, style)).map_err(err)?,
+                        Stroke::Dotted => chart.$draw(DashedLineSeries::new(pts, 2, 4, style)).map_err(err)?,
+                    };
+                    if !s.label.is_empty() {
+                        labelled = true;
+                        legend!(anno.label(s.label.as_str()), style, s.stroke);
+                    }
+                }
             };
-            if !s.label.is_empty() {
-                labelled = true;
-                legend!(anno.label(s.label.as_str()), style, s.stroke);
-            }
         }
-        for s in sseries {
-            let style = ShapeStyle { color: s.color.to_rgba(), filled: false, stroke_width: s.width };
-            let pts = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite());
-            let anno = match s.stroke {
-                Stroke::Solid => chart.draw_secondary_series(LineSeries::new(pts, style)).map_err(err)?,
-                Stroke::Dashed => chart.draw_secondary_series(DashedLineSeries::new(pts, 9, 5, style)).map_err(err)?,
-                Stroke::Dotted => chart.draw_secondary_series(DashedLineSeries::new(pts, 2, 4, style)).map_err(err)?,
-            };
-            if !s.label.is_empty() {
-                labelled = true;
-                legend!(anno.label(s.label.as_str()), style, s.stroke);
-            }
-        }
+        draw_all!(&self.series, draw_series, ylo);
+        draw_all!(sseries, draw_secondary_series, f64::NEG_INFINITY);
         for n in &self.notes {
             let font = ("sans-serif", 15).into_font().color(&n.color).pos(plotters::style::text_anchor::Pos::new(
                 plotters::style::text_anchor::HPos::Center,

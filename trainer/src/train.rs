@@ -234,9 +234,9 @@ impl Preset {
     /// | 150 | 0.737 | 22.5 |
     /// | 400 | 0.729 | 66.7 |
     ///
-    /// 400 generations is the first setting of the sweep that reaches J̄ ≤ 0.73; on 2 idle cores
-    /// it needs about 35–40 s of wall time (CPU time / 2 + held-out evaluation), 60 generations
-    /// reach J̄ ≤ 0.756 in about 5 s.
+    /// 400 generations is the first setting of the sweep that reaches J̄ ≤ 0.73. After the
+    /// population-batched evaluator and the faster sigmoid (same quiet VM, no other jobs):
+    /// 50 generations reach 0.755 in 3.5 s wall, 60 reach 0.754 in 4.3 s, 400 reach 0.729 in 49 s.
     pub fn neuro() -> Self {
         Self {
             name: "neuro".into(),

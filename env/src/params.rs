@@ -365,6 +365,10 @@ pub enum ObservationPreset {
     Full,
 }
 
+/// Most physics steps the rear wheel may lag the front wheel on a delayed road (the history each
+/// car keeps): 10 000 steps, i.e. 2.8 m at 0.28 m/s with the 1 ms default step.
+pub const MAX_DELAY_STEPS: f64 = 10_000.0;
+
 /// The whole configuration of an environment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -431,6 +435,39 @@ impl Config {
 
 fn de_err(e: impl fmt::Display) -> ConfigError {
     ConfigError::Parse(e.to_string().trim().replace('\n', " "))
+}
+
+/// A JSON value as TOML (`None` for `null`, which object members drop: the field's default).
+fn json_to_toml(v: &serde_json::Value, path: &str) -> Result<Option<toml::Value>, ConfigError> {
+    use serde_json::Value as J;
+    Ok(Some(match v {
+        J::Null => return Ok(None),
+        J::Bool(b) => toml::Value::Boolean(*b),
+        J::Number(n) => match n.as_i64() {
+            Some(i) => toml::Value::Integer(i),
+            None => toml::Value::Float(n.as_f64().unwrap_or(f64::NAN)),
+        },
+        J::String(s) => toml::Value::String(s.clone()),
+        J::Array(a) => toml::Value::Array(
+            a.iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    json_to_toml(x, &format!("{path}[{i}]"))?
+                        .ok_or_else(|| ConfigError::Parse(format!("null is not a value in `{path}[{i}]`")))
+                })
+                .collect::<Result<_, _>>()?,
+        ),
+        J::Object(o) => {
+            let mut t = toml::Table::new();
+            for (k, x) in o {
+                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                if let Some(x) = json_to_toml(x, &p)? {
+                    t.insert(k.clone(), x);
+                }
+            }
+            toml::Value::Table(t)
+        }
+    }))
 }
 
 /// Accepts `class = "C"` in any case (and rejects anything but A..H with the allowed set).
@@ -514,9 +551,17 @@ impl Config {
         Self::from_toml_with_overrides(&text, overrides)
     }
 
-    /// Parses the JSON form (the control plane's), validating it.
+    /// Parses the JSON form (the control plane's), validating it. The JSON goes through the same
+    /// TOML path as config files, so a wrong value's error names its key (`in road.speed`), which
+    /// serde_json's own errors (line and column) do not; `null` means "default".
     pub fn from_json_str(s: &str) -> Result<Self, ConfigError> {
-        let c: Config = serde_json::from_str(s).map_err(de_err)?;
+        let v: serde_json::Value = serde_json::from_str(s).map_err(de_err)?;
+        let mut t = match json_to_toml(&v, "")? {
+            Some(toml::Value::Table(t)) => t,
+            _ => return Err(ConfigError::Parse("a config must be a JSON object of sections".into())),
+        };
+        normalise_table(&mut t)?;
+        let c: Config = Config::deserialize(toml::Value::Table(t)).map_err(de_err)?;
         c.validate()?;
         Ok(c)
     }
@@ -586,13 +631,15 @@ impl Config {
         pos("road.n0", r.n0, 10.0)?;
         pos("road.n00", r.n00, 10.0)?;
         let s = &self.sim;
+        // the lower bound keeps step counts (duration / dt) far inside u64: with dt = 1e-300
+        // they saturated and the error blamed sim.warmup (found by the config fuzz test)
         range(
             "sim.dt",
             s.dt,
-            0.0,
+            1e-6,
             0.01,
-            true,
-            "a finite number > 0 and <= 0.01 s (RK4 needs ~20 steps per wheel-hop period)",
+            false,
+            "a finite number >= 1e-6 and <= 0.01 s (RK4 needs ~20 steps per wheel-hop period)",
         )?;
         if s.substeps == 0 || s.substeps > 10_000 {
             return Err(ConfigError::OutOfRange {
@@ -622,6 +669,20 @@ impl Config {
                 key: "sim.warmup".into(),
                 value: s.warmup.to_string(),
                 allowed: format!("shorter than sim.duration ({} s) so that some samples are measured", s.duration),
+            });
+        }
+        // the delayed rear road keeps wheelbase / (speed · dt) past front-road samples per car:
+        // bounded, so that no config can make an env allocate without limit (80 KB per car here)
+        let delay = self.vehicle.wheelbase() / (self.road.speed * s.dt);
+        if self.road.rear == RearRoad::Delayed && !(delay <= MAX_DELAY_STEPS) {
+            return Err(ConfigError::OutOfRange {
+                key: "road.speed".into(),
+                value: self.road.speed.to_string(),
+                allowed: format!(
+                    "with road.rear = \"delayed\", at least wheelbase / (sim.dt · {MAX_DELAY_STEPS}) = {} m/s \
+                     (the rear wheel's delay is kept as at most {MAX_DELAY_STEPS} steps)",
+                    self.vehicle.wheelbase() / (s.dt * MAX_DELAY_STEPS)
+                ),
             });
         }
         let c = &self.control;

@@ -78,6 +78,23 @@ fn control_roundtrip(
     req: &ControlRequest,
     timeout: Duration,
 ) -> Result<(serde_json::Value, Notifier<ipc::Service>), EnvError> {
+    let text = serde_json::to_vec(req).map_err(|e| transport("encoding a control request", e))?;
+    control_roundtrip_bytes(node, name, &text, timeout)
+}
+
+/// Sends `bytes` as one control-plane request to the server `name` and returns its JSON reply:
+/// for tools and for the fuzz tests, which send what no well-behaved client would.
+pub fn send_control_bytes(name: &str, bytes: &[u8], timeout: Duration) -> Result<serde_json::Value, EnvError> {
+    let node = client_node()?;
+    control_roundtrip_bytes(&node, name, bytes, timeout).map(|(v, _)| v)
+}
+
+fn control_roundtrip_bytes(
+    node: &Node<ipc::Service>,
+    name: &str,
+    text: &[u8],
+    timeout: Duration,
+) -> Result<(serde_json::Value, Notifier<ipc::Service>), EnvError> {
     let deadline = Instant::now() + timeout;
     let names = ServiceNames::new(name);
     let not_found = || EnvError::ServerNotFound { name: name.to_string(), service: names.control() };
@@ -102,7 +119,6 @@ fn control_roundtrip(
         .open()
         .map_err(|e| transport(&format!("opening {}", names.server_wake()), e))?;
     let wake_notifier = wake.notifier_builder().create().map_err(|e| transport("creating the notifier", e))?;
-    let text = serde_json::to_vec(req).map_err(|e| transport("encoding a control request", e))?;
     let ctl_client = ctl
         .client_builder()
         .initial_max_slice_len(text.len())
@@ -112,7 +128,7 @@ fn control_roundtrip(
     let pending = ctl_client
         .loan_slice_uninit(text.len())
         .map_err(|e| transport("loaning a control request", e))?
-        .write_from_slice(&text)
+        .write_from_slice(text)
         .send()
         .map_err(|e| transport("sending a control request", e))?;
     wake_notifier.notify().map_err(|e| transport("notifying the server", e))?;

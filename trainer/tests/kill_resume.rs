@@ -1,0 +1,104 @@
+//! `kill -9` of `halfcar-train train` at 20 moments of a short run: `--resume` always continues
+//! from the last checkpoint and ends with the uninterrupted run's champion, log and held-out J̄.
+
+use halfcar_trainer::train::Checkpoint;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_halfcar-train");
+
+/// A run of about a second: 40 generations of 8 individuals on 4 roads of 0.6 s.
+const ARGS: [&str; 15] = [
+    "train",
+    "--generations",
+    "40",
+    "--population",
+    "8",
+    "--roads",
+    "4",
+    "--train-duration",
+    "0.6",
+    "--set",
+    "sim.duration=2",
+    "--seed",
+    "21",
+    "--quiet",
+    "--no-report",
+];
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("halfcar-kill-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn train(out: &Path) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(ARGS).arg("--out").arg(out).stdout(Stdio::null()).stderr(Stdio::piped());
+    c
+}
+
+/// The log without wall-clock times.
+fn log(out: &Path) -> Vec<String> {
+    std::fs::read_to_string(out.join("log.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').map(|(a, _)| a.to_string()).unwrap_or_default())
+        .collect()
+}
+
+fn heldout(out: &Path) -> f64 {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
+    v["heldout_j"].as_f64().unwrap()
+}
+
+#[test]
+fn kill_9_at_twenty_moments_then_resume_ends_like_the_uninterrupted_run() {
+    let reference = dir("reference");
+    let t0 = Instant::now();
+    assert!(train(&reference).status().unwrap().success());
+    let whole = t0.elapsed();
+    let champion = Checkpoint::load(&reference).unwrap().champion.expect("a finished run has a champion");
+    let (ref_log, ref_j) = (log(&reference), heldout(&reference));
+
+    let mut resumed_mid_run = 0;
+    for k in 0..20u32 {
+        let out = dir(&format!("k{k}"));
+        let mut child = train(&out).spawn().unwrap();
+        // wait for the first checkpoint (before it there is nothing to resume), then kill at a
+        // moment spread over the rest of the run
+        let t = Instant::now();
+        while !out.join("checkpoint.bin").exists() {
+            assert!(t.elapsed() < Duration::from_secs(60), "no checkpoint after 60 s");
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        std::thread::sleep(whole.mul_f64(k as f64 / 20.0));
+        let killed_running = child.try_wait().unwrap().is_none();
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        if killed_running {
+            resumed_mid_run += 1;
+        }
+        let gens_done = Checkpoint::load(&out).map(|c| c.log.len()).unwrap_or(0);
+        let r = Command::new(BIN)
+            .args(["train", "--resume"])
+            .arg(&out)
+            .args(["--quiet", "--no-report"])
+            .stdout(Stdio::null())
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "resume after a kill at generation {gens_done}: {}", String::from_utf8_lossy(&r.stderr));
+        let ck = Checkpoint::load(&out).unwrap();
+        assert_eq!(ck.champion.as_ref(), Some(&champion), "kill {k} at generation {gens_done}: champion differs");
+        assert_eq!(log(&out), ref_log, "kill {k} at generation {gens_done}: log differs");
+        assert_eq!(heldout(&out), ref_j, "kill {k}: held-out J differs");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    // the kills must actually have hit running processes, not finished ones
+    assert!(resumed_mid_run >= 15, "only {resumed_mid_run} of 20 kills hit a running trainer");
+    let _ = std::fs::remove_dir_all(&reference);
+}

@@ -574,14 +574,27 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 pub fn write_atomic_sync(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let tmp = dir.join(format!(".{}.tmp", path.file_name().unwrap().to_string_lossy()));
-    {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    let written = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         if sync {
             f.sync_all()?;
         }
+        Ok(())
+    })();
+    if let Err(e) = written {
+        // a full disk or a read-only folder: the previous file stays as it was
+        let _ = std::fs::remove_file(&tmp);
+        bail!(
+            "cannot write {} ({e}); the previous {} is unchanged",
+            path.display(),
+            path.file_name().unwrap().to_string_lossy()
+        );
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    if let Err(e) = std::fs::rename(&tmp, path) {
+        let _ = std::fs::remove_file(&tmp);
+        bail!("cannot replace {} ({e}); the previous file is unchanged", path.display());
+    }
     if sync {
         if let Ok(d) = std::fs::File::open(dir) {
             let _ = d.sync_all();

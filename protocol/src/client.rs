@@ -353,10 +353,7 @@ impl RemoteEnv {
         loop {
             if let Some(r) = pending.receive().map_err(|e| transport("receiving a response", e))? {
                 let h = *r.user_header();
-                self.server_spin_until = h.spin_until_ns;
-                if h.status != crate::wire::status::OK {
-                    return Err(data_error(&h, self.spec.act_dim));
-                }
+                self.check_response(&h)?;
                 return read(&h, r.payload());
             }
             let now = Instant::now();
@@ -372,10 +369,7 @@ impl RemoteEnv {
             if now >= next_check || !pending.is_connected() {
                 if let Some(r) = pending.receive().map_err(|e| transport("receiving a response", e))? {
                     let h = *r.user_header();
-                    self.server_spin_until = h.spin_until_ns;
-                    if h.status != crate::wire::status::OK {
-                        return Err(data_error(&h, self.spec.act_dim));
-                    }
+                    self.check_response(&h)?;
                     return read(&h, r.payload());
                 }
                 if !pending.is_connected() || !node_alive(self.node.config(), self.server_node_id) {
@@ -400,6 +394,23 @@ impl RemoteEnv {
 }
 
 impl RemoteEnv {
+    /// Every response answers the request just sent: its `seq` is the request's (a lost or
+    /// duplicated step would show here), then its status.
+    fn check_response(&mut self, h: &ResponseHeader) -> Result<(), EnvError> {
+        self.server_spin_until = h.spin_until_ns;
+        if h.seq != self.seq {
+            return Err(EnvError::Transport(format!(
+                "server `{}` answered request {} of session {} with the response to request {}: a lost or \
+                 duplicated message",
+                self.name, self.seq, self.session, h.seq
+            )));
+        }
+        if h.status != crate::wire::status::OK {
+            return Err(data_error(h, self.spec.act_dim));
+        }
+        Ok(())
+    }
+
     /// A transport failure, reported as "server gone" when the server's node is dead.
     fn failure(&mut self, what: &str, e: impl std::fmt::Debug) -> EnvError {
         if !node_alive(self.node.config(), self.server_node_id) {

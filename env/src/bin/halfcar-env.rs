@@ -5,6 +5,8 @@
 //! * `serve`: host env sessions for other processes over iceoryx2 shared memory
 //!   (`halfcar_protocol::wire`, `protocol/WIRE.md`).
 //! * `bench-ipc`: lockstep round trip and throughput over shared memory versus in-process.
+//! * `soak`: many sessions through one server for a long time, with sessions opened and closed
+//!   meanwhile; checks memory and that no step is lost.
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -16,6 +18,8 @@ use std::time::Duration;
 
 #[path = "halfcar-env/bench_ipc.rs"]
 mod bench_ipc;
+#[path = "halfcar-env/soak.rs"]
+mod soak;
 
 #[derive(Parser)]
 #[command(name = "halfcar-env", version, about = "The 5-DOF half-car environment of halfcar")]
@@ -89,6 +93,9 @@ enum Cmd {
     /// Benchmark the lockstep round trip and throughput over shared memory versus in-process
     /// (spawns its own `serve` child process).
     BenchIpc(bench_ipc::BenchArgs),
+    /// Soak and load: concurrent sessions stepping through one server while others open and close
+    /// in a loop; prints throughput, p99 latency and the server's memory (spawns its own server).
+    Soak(soak::SoakArgs),
 }
 
 /// Where `simulate` runs its cars.
@@ -183,6 +190,7 @@ fn main() -> Result<()> {
             );
         }
         Cmd::BenchIpc(args) => bench_ipc::run(args)?,
+        Cmd::Soak(args) => soak::run(args)?,
     }
     Ok(())
 }

@@ -26,7 +26,8 @@ pub struct BenchArgs {
     json: bool,
 }
 
-struct ServerChild(Child);
+/// A `serve` child process, stopped with SIGTERM on drop.
+pub struct ServerChild(pub Child);
 
 impl Drop for ServerChild {
     fn drop(&mut self) {
@@ -41,10 +42,12 @@ extern "C" {
     fn libc_kill(pid: i32, sig: i32) -> i32;
 }
 
-fn spawn_server(name: &str, max_cars: usize) -> Result<ServerChild> {
+/// Spawns `halfcar-env serve --name NAME` (this executable) and waits for its "ready" line.
+pub fn spawn_server(name: &str, max_cars: usize, max_sessions: usize) -> Result<ServerChild> {
     let exe = std::env::current_exe()?;
     let mut child = Command::new(exe)
-        .args(["serve", "--name", name, "--max-cars", &max_cars.to_string(), "--max-sessions", "2"])
+        .args(["serve", "--name", name, "--max-cars", &max_cars.to_string()])
+        .args(["--max-sessions", &max_sessions.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -103,7 +106,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 pub fn run(a: BenchArgs) -> Result<()> {
     let max = a.cars.iter().copied().max().unwrap_or(1);
     let name = format!("bench-ipc-{}", std::process::id());
-    let _server = spawn_server(&name, max)?;
+    let _server = spawn_server(&name, max, 2)?;
     let config = Config::default();
     let json: serde_json::Value = serde_json::from_str(&config.to_json())?;
     if !a.json {

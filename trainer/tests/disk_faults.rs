@@ -9,35 +9,11 @@ use halfcar_trainer::train::Checkpoint;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-const BIN: &str = env!("CARGO_BIN_EXE_halfcar-train");
-
-const RUN: [&str; 13] = [
-    "--generations",
-    "30",
-    "--population",
-    "8",
-    "--roads",
-    "4",
-    "--train-duration",
-    "0.6",
-    "--set",
-    "sim.duration=2",
-    "--seed",
-    "4",
-    "--quiet",
-];
+mod common;
+use common::{BIN, SHORT_RUN};
 
 fn train(out: &Path, extra: &[&str]) -> Output {
-    Command::new(BIN)
-        .arg("train")
-        .args(RUN)
-        .arg("--no-report")
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .stdout(Stdio::null())
-        .output()
-        .unwrap()
+    Command::new(BIN).args(SHORT_RUN).arg("--out").arg(out).args(extra).stdout(Stdio::null()).output().unwrap()
 }
 
 fn resume(out: &Path) -> Output {
@@ -84,9 +60,8 @@ fn a_full_disk_stops_train_with_a_clear_error_and_the_checkpoint_intact() {
     let out = mnt.join("run");
     // the disk fills up once the run has written its first checkpoint
     let child = Command::new(BIN)
-        .arg("train")
-        .args(RUN)
-        .args(["--no-report", "--out"])
+        .args(SHORT_RUN)
+        .arg("--out")
         .arg(&out)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -123,9 +98,8 @@ fn a_read_only_output_folder_stops_train_with_a_clear_error_and_the_checkpoint_i
     let _ = std::fs::remove_dir_all(&out);
     // a run killed half-way leaves a checkpoint to resume from
     let mut child = Command::new(BIN)
-        .arg("train")
-        .args(RUN)
-        .args(["--no-report", "--out"])
+        .args(SHORT_RUN)
+        .arg("--out")
         .arg(&out)
         .stdout(Stdio::null())
         .stderr(Stdio::null())

@@ -6,26 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_halfcar-train");
-
-/// A run of about a second: 40 generations of 8 individuals on 4 roads of 0.6 s.
-const ARGS: [&str; 15] = [
-    "train",
-    "--generations",
-    "40",
-    "--population",
-    "8",
-    "--roads",
-    "4",
-    "--train-duration",
-    "0.6",
-    "--set",
-    "sim.duration=2",
-    "--seed",
-    "21",
-    "--quiet",
-    "--no-report",
-];
+mod common;
+use common::{BIN, SHORT_RUN};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("halfcar-kill-{}-{name}", std::process::id()));
@@ -35,7 +17,7 @@ fn dir(name: &str) -> PathBuf {
 
 fn train(out: &Path) -> Command {
     let mut c = Command::new(BIN);
-    c.args(ARGS).arg("--out").arg(out).stdout(Stdio::null()).stderr(Stdio::piped());
+    c.args(SHORT_RUN).arg("--out").arg(out).stdout(Stdio::null()).stderr(Stdio::piped());
     c
 }
 
@@ -49,7 +31,8 @@ fn log(out: &Path) -> Vec<String> {
 }
 
 fn heldout(out: &Path) -> f64 {
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
     v["heldout_j"].as_f64().unwrap()
 }
 
@@ -91,7 +74,11 @@ fn kill_9_at_twenty_moments_then_resume_ends_like_the_uninterrupted_run() {
             .stdout(Stdio::null())
             .output()
             .unwrap();
-        assert!(r.status.success(), "resume after a kill at generation {gens_done}: {}", String::from_utf8_lossy(&r.stderr));
+        assert!(
+            r.status.success(),
+            "resume after a kill at generation {gens_done}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
         let ck = Checkpoint::load(&out).unwrap();
         assert_eq!(ck.champion.as_ref(), Some(&champion), "kill {k} at generation {gens_done}: champion differs");
         assert_eq!(log(&out), ref_log, "kill {k} at generation {gens_done}: log differs");

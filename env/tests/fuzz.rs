@@ -3,7 +3,7 @@
 //! names what was wrong, or a clamp that MODEL.md §7 allows: never a panic, a hang or an
 //! unbounded allocation.
 //!
-//! The budget is fixed per run (`HALFCAR_FUZZ_CASES`, default 600 per property, a few seconds
+//! The budget is fixed per run (`HALFCAR_FUZZ_CASES`, default 2000 per property, about 5 s
 //! in all); CI runs the default. Regressions found by fuzzing are pinned by name at the end.
 
 use halfcar_env::params::ConfigError;
@@ -12,7 +12,7 @@ use halfcar_protocol::{EnvError, StepBuffers, VecEnv};
 use proptest::prelude::*;
 
 fn cases() -> u32 {
-    std::env::var("HALFCAR_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(600)
+    std::env::var("HALFCAR_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000)
 }
 
 /// Every `section.key` of the config with its default as a TOML value.

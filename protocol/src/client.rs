@@ -305,6 +305,13 @@ impl RemoteEnv {
         self.call(op::STEP, 0, actions, |_, _| Ok(()))
     }
 
+    /// Sends any op code with any seed and payload, unchecked (the fuzz tests of the server's data
+    /// plane); returns the response's payload length or its typed error.
+    #[doc(hidden)]
+    pub fn debug_request(&mut self, op: u32, seed: u64, payload: &[f32]) -> Result<usize, EnvError> {
+        self.call(op, seed, payload, |_, p| Ok(p.len()))
+    }
+
     /// One request-response round trip; `read` sees the OK response's header and slice.
     fn call<T>(
         &mut self,

@@ -123,6 +123,58 @@ fn fuzzed_action_batches_over_shared_memory() {
     }
 }
 
+/// Data-plane requests with any header the client can make (op code, version, session id, seed)
+/// and any payload: each gets a typed status back, and the session works afterwards (a CLOSE,
+/// which a fuzzer may send, ends it: the next session is opened then).
+#[test]
+fn fuzzed_data_plane_headers_get_typed_errors() {
+    let server = ServerProc::spawn(&unique_name("fuzz-data"), &[]);
+    let mut other = RemoteEnv::connect(&server.name, None, 3, opts()).unwrap();
+    let mut other_out = Outputs::for_env(&other);
+    other.reset(2, &mut other_out.obs).unwrap();
+    let strategy = (
+        prop_oneof![0u32..8, any::<u32>()],
+        prop_oneof![Just(None), any::<u32>().prop_map(Some)],
+        prop_oneof![Just(None), any::<u64>().prop_map(Some)],
+        any::<u64>(),
+        prop::collection::vec(any::<u32>(), 0..12),
+    );
+    let mut runner = TestRunner::new(PtConfig { failure_persistence: None, ..PtConfig::default() });
+    let mut env = RemoteEnv::connect(&server.name, None, 2, opts()).unwrap();
+    let mut closes = 0;
+    for _ in 0..300 {
+        let (op, version, session, seed, bits) = strategy.new_tree(&mut runner).unwrap().current();
+        let payload: Vec<f32> = bits.iter().map(|b| f32::from_bits(*b)).collect();
+        let (v0, s0) = (1, env.session());
+        env.debug_override(version, session);
+        let r = env.debug_request(op, seed, &payload);
+        env.debug_override(Some(v0), Some(s0));
+        match r {
+            Ok(_)
+            | Err(EnvError::VersionMismatch { .. })
+            | Err(EnvError::UnknownSession(_))
+            | Err(EnvError::WrongLength { .. })
+            | Err(EnvError::NonFiniteAction { .. })
+            | Err(EnvError::NotReset) => {}
+            Err(EnvError::Transport(m)) if m.contains("malformed") => {}
+            // a payload longer than the session's request slice is refused by the client itself
+            Err(EnvError::Transport(m)) if m.contains("ExceedsMaxLoanSize") => {}
+            Err(e) => panic!("op {op} version {version:?} session {session:?}: untyped {e:?}"),
+        }
+        let well_formed = version.is_none_or(|v| v == v0) && session.is_none_or(|s| s == s0);
+        if op == 4 && well_formed {
+            // a well-formed CLOSE ended the session
+            closes += 1;
+            env = RemoteEnv::connect(&server.name, None, 2, opts()).unwrap();
+        }
+        other_out.step(&mut other, &[0.2; 6]).expect("the other session keeps serving");
+    }
+    eprintln!("{closes} sessions closed by fuzzed CLOSE requests");
+    let mut out = Outputs::for_env(&env);
+    env.reset(0, &mut out.obs).unwrap();
+    out.step(&mut env, &[0.0; 4]).unwrap();
+}
+
 /// Files below `dir` (recursively) with their mode bits.
 fn files(dir: &std::path::Path) -> Vec<(std::path::PathBuf, u32)> {
     let mut out = Vec::new();

@@ -1,11 +1,10 @@
 """The Python env equals the Rust in-process env bit for bit.
 
-`halfcar-env` has no raw-observation dump command, so the Rust side is `halfcar-env simulate
---json --env local` (an in-process `BatchEnv`): one episode with a constant action, summarised by
-MODEL.md §8 metrics. The Python env runs the same episode over shared memory, fetches the per-car
-metrics and summarises them with the same arithmetic in the same order: every number must be equal
-to the last bit (the metrics integrate every physics step of every car, so any difference in any
-observation-producing state would show).
+Two fixtures on the Rust side, both an in-process `BatchEnv`: `halfcar-env rollout` writes every
+observation, reward and flag of a run on given actions (compared byte for byte, step by step), and
+`halfcar-env simulate --json --env local` summarises an episode with a constant action by
+MODEL.md §8 metrics, which the Python env's per-car metrics must reproduce to the last bit (the
+metrics integrate every physics step of every car, substeps included).
 """
 
 from __future__ import annotations
@@ -116,3 +115,42 @@ def test_python_env_equals_rust_in_process_env(binary: str, cars, seed, action, 
     assert rust["cars"] == cars
     for k, v in py.items():
         assert v == rust[k], f"{k}: python {v!r} != rust {rust[k]!r}"
+
+
+def test_observations_rewards_and_flags_equal_rust_bit_for_bit(binary: str, tmp_path) -> None:
+    """Step by step, through two autoresets, with random actions (some outside [-1, 1], so the
+    clip is compared too): every observation, reward and flag of the Python env over shared memory
+    equals what `halfcar-env rollout` (the in-process `BatchEnv`) writes for the same seed and
+    actions, byte for byte."""
+    cars, seed, steps = 5, 77, 130
+    config = {"observation": "sensors", "road": {"class": "C", "rear": "delayed"}, "sim": {"duration": 0.06, "warmup": 0.01}}
+    sets = ['observation="sensors"', 'road.class="C"', 'road.rear="delayed"', "sim.duration=0.06", "sim.warmup=0.01"]
+    actions = np.random.default_rng(3).uniform(-1.2, 1.2, (steps, cars, 2)).astype("<f4")
+    (tmp_path / "actions.f32").write_bytes(actions.tobytes())
+    args = [binary, "rollout", "--cars", str(cars), "--seed", str(seed)]
+    args += ["--actions", str(tmp_path / "actions.f32"), "--out", str(tmp_path / "out.bin")]
+    for s in sets:
+        args += ["--set", s]
+    subprocess.run(args, capture_output=True, text=True, timeout=120, check=True)
+    rust = (tmp_path / "out.bin").read_bytes()
+
+    env = HalfCarVectorEnv(cars, config=config)
+    try:
+        od = env.single_observation_space.shape[0]
+        obs, _ = env.reset(seed=seed)
+        python = [np.asarray(obs, "<f4").tobytes()]
+        ends = 0
+        for t in range(steps):
+            obs, rew, term, trunc, _ = env.step(actions[t])
+            ends += int(np.count_nonzero(trunc))
+            python += [
+                np.asarray(obs, "<f4").tobytes(),
+                np.asarray(rew, "<f4").tobytes(),
+                np.asarray(term, np.uint8).tobytes(),
+                np.asarray(trunc, np.uint8).tobytes(),
+            ]
+    finally:
+        env.close()
+    assert ends >= 2 * cars, "the run crosses at least two episode ends"
+    assert len(rust) == cars * od * 4 * (steps + 1) + steps * cars * 6
+    assert b"".join(python) == rust

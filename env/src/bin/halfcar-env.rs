@@ -4,6 +4,8 @@
 //!   MODEL.md §8 metrics as a table or JSON; `--env ipc:NAME` runs it through a server.
 //! * `serve`: host env sessions for other processes over iceoryx2 shared memory
 //!   (`halfcar_protocol::wire`, `protocol/WIRE.md`).
+//! * `rollout`: the in-process env on the actions of a file, every output written raw (the
+//!   fixture of the clients' bit-for-bit tests).
 //! * `bench-ipc`: lockstep round trip and throughput over shared memory versus in-process.
 //! * `soak`: many sessions through one server for a long time, with sessions opened and closed
 //!   meanwhile; checks memory and that no step is lost.
@@ -71,6 +73,29 @@ enum Cmd {
         /// Deadline of each remote call, seconds (with `--env ipc:NAME`).
         #[arg(long, default_value_t = 5.0)]
         timeout: f64,
+    },
+    /// Run the in-process env from `seed` on the actions in a file and write every output, raw:
+    /// the fixture other clients (the Python tests) compare with bit for bit.
+    ///
+    /// `--actions`: little-endian f32, steps × cars × 2 (any values: NaN/inf give the env's
+    /// error). `--out`: little-endian, the reset observations (cars × obs_dim f32), then per step
+    /// the observations (cars × obs_dim f32), rewards (cars f32), terminated and truncated
+    /// (cars u8 each).
+    Rollout {
+        #[command(flatten)]
+        config: ConfigArgs,
+        /// Number of cars.
+        #[arg(long)]
+        cars: usize,
+        /// Seed of the reset.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Actions file.
+        #[arg(long)]
+        actions: PathBuf,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Serve env sessions to other processes (Rust RemoteEnv, Python client) over iceoryx2 shared
     /// memory until SIGINT/SIGTERM. Prints one line `ready name=NAME pid=PID` when serving.
@@ -188,6 +213,41 @@ fn main() -> Result<()> {
                 "halfcar-env serve: stopped ({} sessions closed, {} reclaimed)",
                 server.closed_sessions, server.reclaimed_sessions
             );
+        }
+        Cmd::Rollout { config, cars, seed, actions, out } => {
+            anyhow::ensure!(cars >= 1, "--cars {cars} is out of range: at least 1");
+            let bytes = std::fs::read(&actions).with_context(|| format!("cannot read {}", actions.display()))?;
+            let per_step = cars * 2 * 4;
+            anyhow::ensure!(
+                bytes.len() % per_step == 0,
+                "{}: {} bytes is not a whole number of steps of {cars} cars x 2 f32 ({per_step} bytes)",
+                actions.display(),
+                bytes.len()
+            );
+            let a: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            let mut env = BatchEnv::new(config.load()?, cars)?;
+            let od = env.spec().obs_dim;
+            let mut obs = vec![0.0f32; cars * od];
+            let (mut rew, mut term, mut trunc) = (vec![0.0f32; cars], vec![0u8; cars], vec![0u8; cars]);
+            env.reset(seed, &mut obs)?;
+            let mut w = Vec::with_capacity((cars * od * 4) * (1 + a.len() / (cars * 2)));
+            w.extend(obs.iter().flat_map(|v| v.to_le_bytes()));
+            for step in a.chunks_exact(cars * 2) {
+                env.step(
+                    step,
+                    halfcar_protocol::StepBuffers {
+                        obs: &mut obs,
+                        rewards: &mut rew,
+                        terminated: &mut term,
+                        truncated: &mut trunc,
+                    },
+                )?;
+                w.extend(obs.iter().flat_map(|v| v.to_le_bytes()));
+                w.extend(rew.iter().flat_map(|v| v.to_le_bytes()));
+                w.extend_from_slice(&term);
+                w.extend_from_slice(&trunc);
+            }
+            std::fs::write(&out, w).with_context(|| format!("cannot write {}", out.display()))?;
         }
         Cmd::BenchIpc(args) => bench_ipc::run(args)?,
         Cmd::Soak(args) => soak::run(args)?,

@@ -768,6 +768,11 @@ fn run_ga(
     let od = eval.spec().obs_dim;
     let req = requirements(p, config);
     let total = p.ga.generations;
+    // log.csv is derived from the checkpoint: a kill between the checkpoint's rename and the
+    // log's left the log one generation short (found by the kill/resume test)
+    if !ck.log.is_empty() {
+        write_log(&opts.out, &ck.log, true)?;
+    }
     obs.start(&p.name, ck.ga.generation, total);
     let mut done = 0;
     let mut last_sync = Instant::now();

@@ -45,12 +45,16 @@ fn kill_9_at_twenty_moments_then_resume_ends_like_the_uninterrupted_run() {
     let champion = Checkpoint::load(&reference).unwrap().champion.expect("a finished run has a champion");
     let (ref_log, ref_j) = (log(&reference), heldout(&reference));
 
+    // kill until 20 kills have hit a running trainer (a kill that comes after the run finished,
+    // on a slow or busy machine, is resumed and checked too, but not counted)
     let mut resumed_mid_run = 0;
-    for k in 0..20u32 {
+    let mut k = 0u32;
+    while resumed_mid_run < 20 {
+        assert!(k < 80, "only {resumed_mid_run} of {k} kills hit a running trainer");
         let out = dir(&format!("k{k}"));
         let mut child = train(&out).spawn().unwrap();
         // wait for the first checkpoint (before it there is nothing to resume), then kill at a
-        // moment spread over the rest of the run
+        // moment spread over the first three quarters of the run
         let t = Instant::now();
         while !out.join("checkpoint.bin").exists() {
             assert!(t.elapsed() < Duration::from_secs(60), "no checkpoint after 60 s");
@@ -59,7 +63,8 @@ fn kill_9_at_twenty_moments_then_resume_ends_like_the_uninterrupted_run() {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
-        std::thread::sleep(whole.mul_f64(k as f64 / 20.0));
+        std::thread::sleep(whole.mul_f64((k % 20) as f64 / 26.0));
+        k += 1;
         let killed_running = child.try_wait().unwrap().is_none();
         let _ = child.kill(); // SIGKILL
         let _ = child.wait();
@@ -85,7 +90,21 @@ fn kill_9_at_twenty_moments_then_resume_ends_like_the_uninterrupted_run() {
         assert_eq!(heldout(&out), ref_j, "kill {k}: held-out J differs");
         let _ = std::fs::remove_dir_all(&out);
     }
-    // the kills must actually have hit running processes, not finished ones
-    assert!(resumed_mid_run >= 15, "only {resumed_mid_run} of 20 kills hit a running trainer");
     let _ = std::fs::remove_dir_all(&reference);
+}
+
+/// Found by the test above in CI: a kill after the last checkpoint's rename but before log.csv's
+/// left the log a generation short, and resuming a finished run did not rewrite it.
+#[test]
+fn regression_resume_repairs_a_log_one_generation_short() {
+    let out = dir("short-log");
+    assert!(train(&out).status().unwrap().success());
+    let full = log(&out);
+    let text = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    let cut: Vec<&str> = text.lines().collect();
+    std::fs::write(out.join("log.csv"), cut[..cut.len() - 1].join("\n") + "\n").unwrap();
+    let r = Command::new(BIN).args(["train", "--resume"]).arg(&out).args(["--quiet", "--no-report"]).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(log(&out), full);
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -126,7 +126,10 @@ fn a_read_only_output_folder_stops_train_with_a_clear_error_and_the_checkpoint_i
     let _ = sh("chattr", &["-i", out.to_str().unwrap()]);
     assert!(!r.status.success(), "train wrote into a read-only folder");
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(err.contains("cannot write") && err.contains("checkpoint.bin") && err.contains("not permitted"), "{err}");
+    // resume first rewrites log.csv from the checkpoint, so that is the first write refused
+    let names_a_file = ["log.csv", "checkpoint.bin"].iter().any(|f| err.contains(&format!("{}/{f}", out.display())));
+    assert!(err.contains("cannot write") && names_a_file && err.contains("not permitted"), "{err}");
+    assert!(err.contains("is unchanged"), "the error says the previous file is kept: {err}");
     assert_eq!(std::fs::read(out.join("checkpoint.bin")).unwrap(), before, "the checkpoint is untouched");
     let r = resume(&out);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

@@ -11,6 +11,12 @@
 //! | `paper` | body acceleration z̈_b (m/s²) |
 //! | `sensors` | z̈_b (m/s²), θ̈ (rad/s²), z̈_p (m/s²), d_f, d_r (m), ḋ_f, ḋ_r (m/s), front/rear body-corner velocity ż_b ± (a, b) θ̇ (m/s) |
 //! | `full` | the 12 states `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur, q_f, q_r]` (SI) |
+//! | `preview` | `sensors`, then `road_ahead_0..K−1`: the road the front wheel meets in `i·P/K` s (P = `road.preview`; `road_ahead_0` = q_f), then `road_rear_0..K−1`: the road the rear wheel meets in `i·(L/V)/K` s (`road_rear_0` = q_r); K = `road.preview_samples`, m |
+//! | `preview_state` | the 10 mechanical states, then `road_0..`: every front-road sample from the look-ahead horizon (`road_0`) back to the one behind the rear wheel, one per physics step, m |
+//!
+//! Road channels are scaled by the road's stationary RMS; samples between two physics steps are
+//! interpolated linearly, like the delayed rear road. Both preview presets need
+//! `road.rear = "delayed"`; with `road.preview = 0` the `road_ahead_i` all equal q_f.
 //!
 //! The physical value is `obs × scale` ([`EnvSpec::obs_scales`]); accelerations are those at the
 //! end of the step under the action just applied.
@@ -42,7 +48,7 @@ use crate::metrics::{WkFilter, METRIC_NAMES};
 use crate::model::{derivatives, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES};
 use crate::params::{Config, ControlMode, ObservationPreset, RearRoad};
 use crate::rng;
-use crate::road::{rear_delay_steps, start, RoadFilter};
+use crate::road::{history_len, rear_delay_steps, start, RoadFilter};
 use halfcar_protocol::{check_actions_finite, check_step_buffers, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
@@ -171,6 +177,8 @@ struct Kernel {
     road: RoadFilter,
     delayed: bool,
     delay: (usize, f64),
+    /// physics steps the front-road horizon runs ahead of the front wheel (`road.preview`)
+    lead: usize,
     hist_len: usize,
     h: f64,
     mult: [f64; 7],
@@ -196,19 +204,32 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L
         // road update (exact AR(1) step); the delayed rear road reads the front history
         let mut qf1 = Z;
         let mut qr1 = Z;
+        let mut n1 = Z;
         for l in 0..lanes {
-            let (n1, n2) = rng::normal_pair(&mut t.rng[l]);
-            qf1[l] = k.road.next(t.qf[l], n1);
-            qr1[l] = k.road.next(t.qr[l], n2);
+            let (a, b) = rng::normal_pair(&mut t.rng[l]);
+            n1[l] = a;
+            qr1[l] = k.road.next(t.qr[l], b);
         }
         if k.delayed {
-            // hist_len = whole delay + 2, so both indices are in range without underflow
-            let rear_a = (newest + k.hist_len - k.delay.0) % k.hist_len;
-            let rear_b = (newest + k.hist_len - k.delay.0 - 1) % k.hist_len;
-            t.hist[newest] = qf1;
+            // the newest sample is the look-ahead horizon, `lead` steps ahead of the front wheel;
+            // hist_len = lead + whole delay + 2, so every index is in range without underflow
+            let prev = (pos + s) % k.hist_len;
+            let mut horizon = Z;
+            for l in 0..lanes {
+                horizon[l] = k.road.next(t.hist[prev][l], n1[l]);
+            }
+            t.hist[newest] = horizon;
+            let front = (newest + k.hist_len - k.lead) % k.hist_len;
+            let rear_a = (front + k.hist_len - k.delay.0) % k.hist_len;
+            let rear_b = (front + k.hist_len - k.delay.0 - 1) % k.hist_len;
+            qf1 = t.hist[front];
             let (a, b) = (&t.hist[rear_a], &t.hist[rear_b]);
             for l in 0..lanes {
                 qr1[l] = (1.0 - k.delay.1) * a[l] + k.delay.1 * b[l];
+            }
+        } else {
+            for l in 0..lanes {
+                qf1[l] = k.road.next(t.qf[l], n1[l]);
             }
         }
         for l in 0..lanes {
@@ -290,6 +311,46 @@ struct Derived {
     passive_c: (f64, f64),
     passive_angle: f64,
     inv_scales: Vec<f64>,
+    /// the road channels' positions in the front-road history (preview presets)
+    taps: Vec<Tap>,
+}
+
+/// A road channel: the history sample `lag` steps behind the horizon, interpolated towards the
+/// next older one by `frac`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Tap {
+    lag: usize,
+    frac: f64,
+}
+
+impl Tap {
+    /// At `lag` steps behind the horizon (≥ 0, float noise rounded away).
+    fn at(lag: f64) -> Self {
+        let r = lag.round();
+        let lag = if (lag - r).abs() < 1e-9 { r } else { lag };
+        Self { lag: lag.floor() as usize, frac: lag - lag.floor() }
+    }
+}
+
+/// The road channels of a preset, as history taps: for `preview` the K look-ahead then the K
+/// wheelbase samples, for `preview_state` every stored sample; empty for the other presets.
+fn road_taps(config: &Config) -> Vec<Tap> {
+    let dt = config.sim.dt;
+    let delay = rear_delay_steps(config.vehicle.wheelbase(), config.road.speed, dt);
+    let lead = config.road.lead_steps(dt);
+    let k = config.road.preview_samples as usize;
+    let d = delay.0 as f64 + delay.1;
+    match config.observation {
+        ObservationPreset::Preview => (0..k)
+            .map(|i| Tap::at(lead as f64 * (1.0 - i as f64 / k as f64)))
+            .chain((0..k).map(|i| Tap::at(lead as f64 + d * (k - i) as f64 / k as f64)))
+            .collect(),
+        // the last sample only feeds the rear wheel's interpolation
+        ObservationPreset::PreviewState => {
+            (0..history_len(delay, lead)).map(|j| Tap { lag: j, frac: 0.0 }).collect()
+        }
+        _ => vec![],
+    }
 }
 
 /// N half cars stepped in lockstep; implements [`VecEnv`]. See the module docs.
@@ -337,6 +398,24 @@ pub fn observation_channels(config: &Config) -> (Vec<String>, Vec<f64>) {
         ObservationPreset::Full => {
             (STATE_NAMES.iter().map(|s| s.to_string()).collect(), (0..12).map(|i| p[(i, i)].sqrt()).collect())
         }
+        ObservationPreset::Preview => {
+            let mut c = config.clone();
+            c.observation = ObservationPreset::Sensors;
+            let (mut names, mut scales) = observation_channels(&c);
+            let k = config.road.preview_samples as usize;
+            names.extend((0..k).map(|i| format!("road_ahead_{i}")));
+            names.extend((0..k).map(|i| format!("road_rear_{i}")));
+            scales.extend(std::iter::repeat_n(p[(10, 10)].sqrt(), 2 * k));
+            (names, scales)
+        }
+        ObservationPreset::PreviewState => {
+            let taps = road_taps(config);
+            let mut names: Vec<String> = STATE_NAMES[..10].iter().map(|s| s.to_string()).collect();
+            names.extend((0..taps.len()).map(|j| format!("road_{j}")));
+            let mut scales: Vec<f64> = (0..10).map(|i| p[(i, i)].sqrt()).collect();
+            scales.extend(std::iter::repeat_n(p[(10, 10)].sqrt(), taps.len()));
+            (names, scales)
+        }
     }
 }
 
@@ -352,13 +431,15 @@ impl BatchEnv {
         let sim = &config.sim;
         let delay = rear_delay_steps(config.vehicle.wheelbase(), config.road.speed, sim.dt);
         let delayed = config.road.rear == RearRoad::Delayed;
-        let hist_len = if delayed { delay.0 + 2 } else { 1 };
+        let lead = if delayed { config.road.lead_steps(sim.dt) } else { 0 };
+        let hist_len = if delayed { history_len(delay, lead) } else { 1 };
         let (static_f, static_r) = static_tyre_loads(&config.vehicle);
         let kernel = Kernel {
             plant: Plant::from_config(&config),
             road: RoadFilter::new(&config.road, sim.dt),
             delayed,
             delay,
+            lead,
             hist_len,
             h: sim.dt,
             mult: reference.cost_multipliers(&config.cost.weights),
@@ -376,6 +457,7 @@ impl BatchEnv {
             passive_c,
             passive_angle: stepper_angle_deg(0.5 * (passive_c.0 + passive_c.1)),
             inv_scales: obs_scales.iter().map(|s| 1.0 / s).collect(),
+            taps: road_taps(&config),
         };
         let spec = EnvSpec {
             num_envs,
@@ -449,14 +531,7 @@ impl BatchEnv {
             }
             let base = ti * LANES;
             let real = n.saturating_sub(base).min(LANES);
-            write_obs(
-                t,
-                real,
-                self.config.observation,
-                &k,
-                &self.d.inv_scales,
-                &mut obs[base * od..(base + real) * od],
-            );
+            write_obs(t, real, self.config.observation, &self.d, 0, &mut obs[base * od..(base + real) * od]);
         }
         self.is_reset = true;
         Ok(())
@@ -466,16 +541,11 @@ impl BatchEnv {
 /// Starts a new episode in lane `l` of tile `t` (stream state already set).
 fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, pos: usize) {
     let mode = if k.delayed { RearRoad::Delayed } else { RearRoad::Independent };
-    let (qf, qr, hist) = start(&k.road, mode, k.delay, &mut t.rng[l]);
-    let qr = if k.delayed {
-        let n = hist.len();
-        for (age, v) in hist.iter().rev().enumerate() {
-            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
-        }
-        (1.0 - k.delay.1) * hist[n - 1 - k.delay.0] + k.delay.1 * hist[n - 2 - k.delay.0]
-    } else {
-        qr
-    };
+    let (qf, qr, hist) = start(&k.road, mode, k.delay, k.lead, &mut t.rng[l]);
+    // the horizon (newest sample) goes to slot `pos`
+    for (age, v) in hist.iter().rev().enumerate() {
+        t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
+    }
     t.qf[l] = qf;
     t.qr[l] = qr;
     let x = static_equilibrium(qf, qr, &k.plant);
@@ -492,8 +562,27 @@ fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, pos: usize) {
     t.pending[l] = false;
 }
 
-/// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`).
-fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, k: &Kernel, inv: &[f64], out: &mut [f32]) {
+/// The 9 `sensors` channels of lane `l`, SI.
+#[inline(always)]
+fn sensors(t: &Tile, l: usize, p: &Plant) -> [f64; 9] {
+    let x = &t.x;
+    [
+        t.acc_b[l],
+        t.acc_th[l],
+        t.acc_p[l],
+        x[1][l] + p.a * x[2][l] - x[3][l],
+        x[1][l] - p.b * x[2][l] - x[4][l],
+        x[6][l] + p.a * x[7][l] - x[8][l],
+        x[6][l] - p.b * x[7][l] - x[9][l],
+        x[6][l] + p.a * x[7][l],
+        x[6][l] - p.b * x[7][l],
+    ]
+}
+
+/// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road
+/// horizon is in history slot `newest`.
+fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, d: &Derived, newest: usize, out: &mut [f32]) {
+    let (k, inv) = (&d.kernel, &d.inv_scales[..]);
     let p = &k.plant;
     let od = inv.len();
     assert!(real <= LANES && out.len() == real * od);
@@ -508,17 +597,7 @@ fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, k: &Kernel, inv: 
             let inv: &[f64; 9] = inv.try_into().expect("9 sensor channels");
             for (l, row) in out.chunks_exact_mut(9).enumerate() {
                 let row: &mut [f32; 9] = row.try_into().unwrap();
-                let v = [
-                    t.acc_b[l],
-                    t.acc_th[l],
-                    t.acc_p[l],
-                    x[1][l] + p.a * x[2][l] - x[3][l],
-                    x[1][l] - p.b * x[2][l] - x[4][l],
-                    x[6][l] + p.a * x[7][l] - x[8][l],
-                    x[6][l] - p.b * x[7][l] - x[9][l],
-                    x[6][l] + p.a * x[7][l],
-                    x[6][l] - p.b * x[7][l],
-                ];
+                let v = sensors(t, l, p);
                 for i in 0..9 {
                     row[i] = (v[i] * inv[i]) as f32;
                 }
@@ -533,6 +612,30 @@ fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, k: &Kernel, inv: 
                 }
                 row[10] = (t.qf[l] * inv[10]) as f32;
                 row[11] = (t.qr[l] * inv[11]) as f32;
+            }
+        }
+        ObservationPreset::Preview | ObservationPreset::PreviewState => {
+            // the mechanical part first (the 9 sensors or the 10 states), then the road taps
+            let head = if preset == ObservationPreset::Preview { 9 } else { 10 };
+            for (l, row) in out.chunks_exact_mut(od).enumerate() {
+                if head == 9 {
+                    let v = sensors(t, l, p);
+                    for i in 0..9 {
+                        row[i] = (v[i] * inv[i]) as f32;
+                    }
+                } else {
+                    for i in 0..10 {
+                        row[i] = (x[i][l] * inv[i]) as f32;
+                    }
+                }
+            }
+            let hl = k.hist_len;
+            for (c, tap) in d.taps.iter().enumerate() {
+                let (a, b) = (&t.hist[(newest + hl - tap.lag) % hl], &t.hist[(newest + 2 * hl - tap.lag - 1) % hl]);
+                let s = inv[head + c];
+                for (l, row) in out.chunks_exact_mut(od).enumerate() {
+                    row[head + c] = (((1.0 - tap.frac) * a[l] + tap.frac * b[l]) * s) as f32;
+                }
             }
         }
     }
@@ -626,13 +729,17 @@ impl BatchEnv {
             }
             for l in 0..real {
                 if t.pending[l] {
-                    // NEXT_STEP autoreset: this call starts the new episode
+                    // NEXT_STEP autoreset: this call starts the new episode. The look-ahead's
+                    // last `lead` samples were drawn but never driven: the new episode starts
+                    // where the stream of a car without look-ahead would be, so that every
+                    // episode's road is the same for every `road.preview`.
+                    rng::rewind_pairs(&mut t.rng[l], k.lead as u64);
                     reset_lane(t, l, k, end_pos);
                 } else if term[l] | trunc[l] {
                     t.pending[l] = true;
                 }
             }
-            write_obs(t, real, cfg.observation, k, &d.inv_scales, &mut out.obs[base * od..(base + real) * od]);
+            write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od]);
         }
     }
 }

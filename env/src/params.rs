@@ -237,11 +237,27 @@ pub struct RoadParams {
     pub n0: f64,
     /// Lowest spatial frequency n00, 1/m (the filter's corner is f0 = n00·V).
     pub n00: f64,
+    /// Look-ahead of the road in front of the front wheel, s (0 to 1; needs `rear = "delayed"`):
+    /// the generator runs this far ahead and the `preview` observations read it. Rounded to
+    /// whole physics steps. The road itself does not depend on it (same seed, same road).
+    pub preview: f64,
+    /// K, the road samples per group of the `preview` observation (1 to 64): K over the
+    /// look-ahead and K over the wheelbase.
+    pub preview_samples: u32,
 }
 
 impl Default for RoadParams {
     fn default() -> Self {
-        Self { class: None, roughness: None, speed: 20.0, rear: RearRoad::Independent, n0: 0.1, n00: 0.011 }
+        Self {
+            class: None,
+            roughness: None,
+            speed: 20.0,
+            rear: RearRoad::Independent,
+            n0: 0.1,
+            n00: 0.011,
+            preview: 0.0,
+            preview_samples: 8,
+        }
     }
 }
 
@@ -262,6 +278,10 @@ impl RoadParams {
     /// `G_q n0² V / (f² + f0²)`.
     pub fn psd(&self, f: f64) -> f64 {
         self.gq() * self.n0 * self.n0 * self.speed / (f * f + self.f0() * self.f0())
+    }
+    /// The look-ahead in physics steps of `dt`: `round(preview / dt)`.
+    pub fn lead_steps(&self, dt: f64) -> usize {
+        (self.preview / dt).round() as usize
     }
     /// ISO 8608 one-sided temporal PSD `G_q(n0) (n/n0)^-2 / V` at f = n V, m²/Hz.
     pub fn iso_psd(&self, f: f64) -> f64 {
@@ -363,6 +383,14 @@ pub enum ObservationPreset {
     Sensors,
     /// The 12 states.
     Full,
+    /// `sensors` + K samples of the road ahead of the front wheel over the look-ahead + K samples
+    /// of the front road over the last wheelbase (what the rear wheel meets next); needs
+    /// `road.rear = "delayed"`. K = `road.preview_samples`.
+    Preview,
+    /// What a preview controller's state is: the 10 mechanical states and every front-road
+    /// sample from the look-ahead horizon back to the rear wheel (one per physics step); needs
+    /// `road.rear = "delayed"` (the `preview-lqr` baseline uses it).
+    PreviewState,
 }
 
 /// Most physics steps the rear wheel may lag the front wheel on a delayed road (the history each
@@ -373,7 +401,7 @@ pub const MAX_DELAY_STEPS: f64 = 10_000.0;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// Observation preset: `paper`, `sensors` (default) or `full`.
+    /// Observation preset: `paper`, `sensors` (default), `full`, `preview` or `preview_state`.
     pub observation: ObservationPreset,
     /// Vehicle.
     pub vehicle: VehicleParams,
@@ -682,6 +710,40 @@ impl Config {
                     "with road.rear = \"delayed\", at least wheelbase / (sim.dt · {MAX_DELAY_STEPS}) = {} m/s \
                      (the rear wheel's delay is kept as at most {MAX_DELAY_STEPS} steps)",
                     self.vehicle.wheelbase() / (s.dt * MAX_DELAY_STEPS)
+                ),
+            });
+        }
+        range("road.preview", r.preview, 0.0, 1.0, false, "a finite number >= 0 and <= 1 s")?;
+        if r.preview_samples == 0 || r.preview_samples > 64 {
+            return Err(ConfigError::OutOfRange {
+                key: "road.preview_samples".into(),
+                value: r.preview_samples.to_string(),
+                allowed: "an integer in [1, 64]".into(),
+            });
+        }
+        let needs_track = r.preview > 0.0
+            || matches!(self.observation, ObservationPreset::Preview | ObservationPreset::PreviewState);
+        if needs_track && r.rear != RearRoad::Delayed {
+            let key = if r.preview > 0.0 { "road.preview" } else { "observation" };
+            let value = if r.preview > 0.0 { r.preview.to_string() } else { format!("{:?}", self.observation) };
+            return Err(ConfigError::OutOfRange {
+                key: key.into(),
+                value,
+                allowed: "road preview needs road.rear = \"delayed\" (the road ahead is the road the car will \
+                          drive; an independent rear road has no such history)"
+                    .into(),
+            });
+        }
+        // the history grows by the look-ahead: keep the same bound on what a car stores
+        if r.rear == RearRoad::Delayed && !(r.preview / s.dt + delay <= MAX_DELAY_STEPS) {
+            return Err(ConfigError::OutOfRange {
+                key: "road.preview".into(),
+                value: r.preview.to_string(),
+                allowed: format!(
+                    "at most {} s with sim.dt = {} (look-ahead plus wheelbase delay are kept as at most \
+                     {MAX_DELAY_STEPS} steps)",
+                    ((MAX_DELAY_STEPS - delay) * s.dt).max(0.0),
+                    s.dt
                 ),
             });
         }

@@ -30,6 +30,13 @@ pub fn next_uniform(state: &mut u64) -> f64 {
     (bits as i64 as f64 + 0.5) * (1.0 / 9_007_199_254_740_992.0)
 }
 
+/// Moves a stream back by `pairs` calls of [`normal_pair`] (two uniforms each): SplitMix64 is a
+/// counter, so this is exact.
+#[inline]
+pub fn rewind_pairs(state: &mut u64, pairs: u64) {
+    *state = state.wrapping_sub(GAMMA.wrapping_mul(2 * pairs));
+}
+
 /// Natural logarithm for finite x > 0 (normal numbers), |relative error| < 2e-15, branch-free.
 #[inline(always)]
 pub fn ln(x: f64) -> f64 {
@@ -104,6 +111,15 @@ pub fn normal_pair(state: &mut u64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rewinding_repeats_the_pairs() {
+        let mut s = stream_state(3, 4);
+        let first: Vec<_> = (0..5).map(|_| normal_pair(&mut s)).collect();
+        rewind_pairs(&mut s, 5);
+        let again: Vec<_> = (0..5).map(|_| normal_pair(&mut s)).collect();
+        assert_eq!(first, again);
+    }
 
     #[test]
     fn ln_matches_std() {

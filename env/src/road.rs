@@ -43,6 +43,10 @@ pub fn rear_delay_steps(wheelbase: f64, speed: f64, dt: f64) -> (usize, f64) {
 
 /// A single road for one car: the reference implementation of what the batched env does per car
 /// (same random stream, same arithmetic). Yields `(q_f, q_r)` every step.
+///
+/// On a delayed road the front road is generated `lead` steps ahead of the front wheel
+/// (`road.preview`); sample `j` of the front road always comes from the `j`-th normal pair of
+/// the stream, so the road under the wheels is the same for every look-ahead.
 #[derive(Clone, Debug)]
 pub struct Road {
     filter: RoadFilter,
@@ -50,9 +54,10 @@ pub struct Road {
     state: u64,
     qf: f64,
     qr: f64,
-    /// Front-road history for the delayed rear road, newest last.
+    /// Front-road history for the delayed rear road, newest (the look-ahead horizon) last.
     hist: std::collections::VecDeque<f64>,
     delay: (usize, f64),
+    lead: usize,
 }
 
 impl Road {
@@ -61,36 +66,52 @@ impl Road {
         let filter = RoadFilter::new(r, dt);
         let mut state = rng::stream_state(seed, index);
         let delay = rear_delay_steps(wheelbase, r.speed, dt);
-        let (qf, qr, hist) = start(&filter, r.rear, delay, &mut state);
-        let qr = if r.rear == RearRoad::Delayed { delayed_rear(&hist, delay) } else { qr };
-        Self { filter, rear: r.rear, state, qf, qr, hist, delay }
+        let lead = if r.rear == RearRoad::Delayed { r.lead_steps(dt) } else { 0 };
+        let (qf, qr, hist) = start(&filter, r.rear, delay, lead, &mut state);
+        Self { filter, rear: r.rear, state, qf, qr, hist, delay, lead }
     }
     /// Current `(q_f, q_r)`.
     pub fn current(&self) -> (f64, f64) {
         (self.qf, self.qr)
     }
+    /// The front road `steps` physics steps ahead of the front wheel (0 ..= the look-ahead);
+    /// `None` beyond the horizon or on an independent road.
+    pub fn ahead(&self, steps: usize) -> Option<f64> {
+        (self.rear == RearRoad::Delayed && steps <= self.lead).then(|| self.hist[self.hist.len() - 1 - self.lead + steps])
+    }
     /// Advances one step and returns the new `(q_f, q_r)`.
     pub fn advance(&mut self) -> (f64, f64) {
         let (n1, n2) = rng::normal_pair(&mut self.state);
-        self.qf = self.filter.next(self.qf, n1);
         match self.rear {
-            RearRoad::Independent => self.qr = self.filter.next(self.qr, n2),
+            RearRoad::Independent => {
+                self.qf = self.filter.next(self.qf, n1);
+                self.qr = self.filter.next(self.qr, n2);
+            }
             RearRoad::Delayed => {
+                let horizon = self.filter.next(*self.hist.back().expect("history is never empty"), n1);
                 self.hist.pop_front();
-                self.hist.push_back(self.qf);
-                self.qr = delayed_rear(&self.hist, self.delay);
+                self.hist.push_back(horizon);
+                self.qf = front_wheel(&self.hist, self.lead);
+                self.qr = delayed_rear(&self.hist, self.delay, self.lead);
             }
         }
         (self.qf, self.qr)
     }
 }
 
-/// Initial road: stationary draws; for the delayed mode a history of `whole + 2` front samples
-/// (oldest first) generated forward from a stationary draw.
+/// Samples of the front-road history a delayed road keeps: the look-ahead, the whole rear delay
+/// and two more (the interpolation's older sample and the front wheel's own).
+pub fn history_len(delay: (usize, f64), lead: usize) -> usize {
+    lead + delay.0 + 2
+}
+
+/// Initial road: stationary draws; for the delayed mode a history of [`history_len`] front
+/// samples (oldest first) generated forward from a stationary draw. Returns `(q_f, q_r, hist)`.
 pub(crate) fn start(
     f: &RoadFilter,
     rear: RearRoad,
     delay: (usize, f64),
+    lead: usize,
     state: &mut u64,
 ) -> (f64, f64, std::collections::VecDeque<f64>) {
     let (n1, n2) = rng::normal_pair(state);
@@ -98,7 +119,7 @@ pub(crate) fn start(
     match rear {
         RearRoad::Independent => (f.sigma * n1, f.sigma * n2, hist),
         RearRoad::Delayed => {
-            let len = delay.0 + 2;
+            let len = history_len(delay, lead);
             let mut q = f.sigma * n1;
             hist.push_back(q);
             while hist.len() < len {
@@ -106,14 +127,19 @@ pub(crate) fn start(
                 q = f.next(q, a);
                 hist.push_back(q);
             }
-            (q, 0.0, hist)
+            (front_wheel(&hist, lead), delayed_rear(&hist, delay, lead), hist)
         }
     }
 }
 
+/// The front wheel's road: `lead` samples behind the newest.
+fn front_wheel(hist: &std::collections::VecDeque<f64>, lead: usize) -> f64 {
+    hist[hist.len() - 1 - lead]
+}
+
 /// q_r(t) = q_f(t − L/V), linearly interpolated between the two samples around the delay.
-pub(crate) fn delayed_rear(hist: &std::collections::VecDeque<f64>, delay: (usize, f64)) -> f64 {
-    let n = hist.len();
+pub(crate) fn delayed_rear(hist: &std::collections::VecDeque<f64>, delay: (usize, f64), lead: usize) -> f64 {
+    let n = hist.len() - lead;
     let a = hist[n - 1 - delay.0];
     let b = hist[n - 2 - delay.0];
     (1.0 - delay.1) * a + delay.1 * b
@@ -131,6 +157,27 @@ mod tests {
         let (w, f) = rear_delay_steps(2.8, 30.0, 1e-3);
         assert_eq!(w, 93);
         assert!((f - (93.333333333 - 93.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_road_does_not_depend_on_the_look_ahead_and_the_horizon_is_the_future() {
+        let mut r = RoadParams::default();
+        r.rear = RearRoad::Delayed;
+        let mut plain = Road::new(&r, 1e-3, 2.8, 9, 3);
+        r.preview = 0.25;
+        let mut ahead = Road::new(&r, 1e-3, 2.8, 9, 3);
+        assert_eq!(plain.current(), ahead.current());
+        let mut seen = vec![];
+        for k in 0..2000 {
+            seen.push(ahead.ahead(250).unwrap());
+            assert_eq!(ahead.ahead(0), Some(ahead.current().0));
+            assert_eq!(plain.advance(), ahead.advance(), "step {k}");
+            if k >= 250 {
+                // what the horizon showed 250 steps ago is under the front wheel now
+                assert_eq!(seen[k - 250 + 1], ahead.current().0, "step {k}");
+            }
+        }
+        assert_eq!(ahead.ahead(251), None);
     }
 
     #[test]

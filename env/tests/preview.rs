@@ -1,0 +1,165 @@
+//! Road preview (issue 9): the look-ahead generator and the `preview` / `preview_state`
+//! observations line up in time with the road the wheels actually meet, to the sample.
+
+use halfcar_env::params::{ObservationPreset, RearRoad};
+use halfcar_env::{BatchEnv, Config};
+use halfcar_protocol::{StepBuffers, VecEnv};
+
+/// Per step: the observation rows, `(q_f, q_r)` of every car, and which episode each car is in.
+struct Run {
+    obs: Vec<Vec<f32>>,
+    road: Vec<Vec<(f64, f64)>>,
+    episode: Vec<Vec<u32>>,
+    od: usize,
+}
+
+fn config(observation: ObservationPreset, preview: f64) -> Config {
+    let mut c = Config::default();
+    c.road.rear = RearRoad::Delayed;
+    c.road.preview = preview;
+    c.road.preview_samples = 10;
+    c.observation = observation;
+    // short episodes, so that the autoreset path (a fresh history) is crossed several times
+    c.sim.duration = 1.3;
+    c.sim.warmup = 0.1;
+    c
+}
+
+fn run(c: Config, cars: usize, steps: usize) -> Run {
+    let mut env = BatchEnv::new(c, cars).unwrap();
+    let od = env.spec().obs_dim;
+    let mut obs = vec![0f32; cars * od];
+    env.reset(77, &mut obs).unwrap();
+    let (mut r, mut te, mut tr) = (vec![0f32; cars], vec![0u8; cars], vec![0u8; cars]);
+    let state = |env: &BatchEnv| (0..cars).map(|i| (env.state(i)[10], env.state(i)[11])).collect::<Vec<_>>();
+    let mut out = Run { obs: vec![obs.clone()], road: vec![state(&env)], episode: vec![vec![0; cars]], od };
+    let mut pending = vec![false; cars];
+    for k in 0..steps {
+        // a varying action, so that the cars do not all sit still
+        let a: Vec<f32> = (0..cars * 2).map(|i| ((k as f32) * 0.01 + i as f32).sin() * 0.5).collect();
+        env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr }).unwrap();
+        let mut ep = out.episode.last().unwrap().clone();
+        for i in 0..cars {
+            // NEXT_STEP autoreset: the step after a done flag returns the new episode's first obs
+            if pending[i] {
+                ep[i] += 1;
+            }
+            pending[i] = te[i] != 0 || tr[i] != 0;
+        }
+        out.obs.push(obs.clone());
+        out.road.push(state(&env));
+        out.episode.push(ep);
+    }
+    out
+}
+
+fn scaled(v: f64, scale: f64) -> f32 {
+    (v * (1.0 / scale)) as f32
+}
+
+#[test]
+fn the_road_under_the_wheels_does_not_depend_on_the_look_ahead() {
+    // the whole simulation, not only the road: every state of every car, bit for bit
+    let plain = run(config(ObservationPreset::Full, 0.0), 70, 3000);
+    for preview in [0.05, 0.5, 1.0] {
+        let ahead = run(config(ObservationPreset::Full, preview), 70, 3000);
+        assert!(plain.obs == ahead.obs, "look-ahead {preview} s changed the run");
+        assert!(plain.episode == ahead.episode);
+    }
+}
+
+#[test]
+fn preview_channels_are_the_road_the_wheels_meet_later() {
+    let c = config(ObservationPreset::Preview, 0.5);
+    let env = BatchEnv::new(c.clone(), 1).unwrap();
+    let spec = env.spec().clone();
+    assert_eq!(spec.obs_dim, 9 + 20);
+    assert_eq!(spec.obs_names[9], "road_ahead_0");
+    assert_eq!(spec.obs_names[19], "road_rear_0");
+    let scale = spec.obs_scales[9];
+    assert!((scale / c.road.variance().sqrt() - 1.0).abs() < 1e-9, "road channels scale by the road RMS");
+    let cars = 5;
+    let r = run(c, cars, 3000);
+    let od = r.od;
+    let (lead, delay) = (500usize, 140usize); // 0.5 s and L/V = 2.8 / 20 s at 1 ms
+    let (ahead_step, rear_step) = (lead / 10, delay / 10);
+    let mut checked = [0usize; 3];
+    for k in 0..r.obs.len() {
+        for i in 0..cars {
+            let row = &r.obs[k][i * od..(i + 1) * od];
+            let (qf, qr) = r.road[k][i];
+            // the rear wheel's road is the front's 0.14 s earlier, to the sample
+            if k >= delay && r.episode[k - delay][i] == r.episode[k][i] {
+                assert_eq!(qr, r.road[k - delay][i].0, "step {k} car {i}");
+                checked[0] += 1;
+            }
+            assert_eq!(row[9], scaled(qf, scale), "road_ahead_0 is q_f");
+            assert_eq!(row[19], scaled(qr, scale), "road_rear_0 is q_r");
+            for j in 0..10 {
+                // what the front wheel meets j·50 steps later
+                let later = k + j * ahead_step;
+                if later < r.obs.len() && r.episode[later][i] == r.episode[k][i] {
+                    assert_eq!(row[9 + j], scaled(r.road[later][i].0, scale), "road_ahead_{j} step {k}");
+                    checked[1] += 1;
+                }
+                // what the rear wheel meets j·14 steps later
+                let later = k + j * rear_step;
+                if later < r.obs.len() && r.episode[later][i] == r.episode[k][i] {
+                    assert_eq!(row[19 + j], scaled(r.road[later][i].1, scale), "road_rear_{j} step {k}");
+                    checked[2] += 1;
+                }
+            }
+        }
+    }
+    // the checks ran across episodes (three autoresets per car) and most pairs were in one
+    assert!(r.episode.last().unwrap().iter().all(|&e| e >= 2), "{:?}", r.episode.last());
+    assert!(checked.iter().all(|&n| n > 10_000), "{checked:?}");
+}
+
+#[test]
+fn preview_state_holds_every_sample_from_the_horizon_to_the_rear_wheel() {
+    let c = config(ObservationPreset::PreviewState, 0.1);
+    let r = run(c.clone(), 3, 2000);
+    let env = BatchEnv::new(c, 1).unwrap();
+    let spec = env.spec();
+    let (lead, delay) = (100usize, 140usize);
+    assert_eq!(spec.obs_dim, 10 + lead + delay + 2);
+    assert_eq!(spec.obs_names[10], "road_0");
+    let scale = spec.obs_scales[10];
+    let od = r.od;
+    let mut checked = 0;
+    for k in 0..r.obs.len() {
+        for i in 0..3 {
+            let row = &r.obs[k][i * od..(i + 1) * od];
+            for j in 0..lead + delay + 1 {
+                // road_j is j steps behind the horizon: under the front wheel after lead − j
+                // steps (j ≤ lead) or passed by it j − lead steps ago
+                let t = k as i64 + lead as i64 - j as i64;
+                if t >= 0 && (t as usize) < r.obs.len() && r.episode[t as usize][i] == r.episode[k][i] {
+                    assert_eq!(row[10 + j], scaled(r.road[t as usize][i].0, scale), "road_{j} step {k}");
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert!(checked > 500_000, "{checked}");
+}
+
+#[test]
+fn preview_needs_a_delayed_road_and_a_bounded_history() {
+    let err = |over: &[&str]| {
+        Config::from_toml_with_overrides("", &over.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap_err()
+            .to_string()
+    };
+    let e = err(&["road.preview=0.2"]);
+    assert!(e.contains("road.preview") && e.contains("delayed"), "{e}");
+    let e = err(&["observation=preview"]);
+    assert!(e.contains("observation") && e.contains("delayed"), "{e}");
+    let e = err(&["road.rear=delayed", "road.preview=1.5"]);
+    assert!(e.contains("road.preview = 1.5") && e.contains("<= 1 s"), "{e}");
+    let e = err(&["road.rear=delayed", "road.preview_samples=0"]);
+    assert!(e.contains("road.preview_samples") && e.contains("[1, 64]"), "{e}");
+    let e = err(&["road.rear=delayed", "road.preview=1", "sim.dt=2e-5", "sim.warmup=0"]);
+    assert!(e.contains("road.preview") && e.contains("steps"), "{e}");
+}

@@ -15,6 +15,7 @@ pub mod lqr;
 pub mod metrics;
 pub mod model;
 pub mod params;
+pub mod preview;
 pub mod rng;
 pub mod road;
 pub mod server;

@@ -334,6 +334,16 @@ pub fn dare(
     n: &DMatrix<f64>,
 ) -> Result<DareSolution, PreviewError> {
     let nz = a.nrows();
+    // R = D_yᵀ M D_y: both forces must be penalised through some weighted output
+    let eig = r.clone().symmetric_eigenvalues();
+    if !(eig.min() > 1e-10 * eig.max()) {
+        return Err(PreviewError::Config(format!(
+            "the cost does not penalise every force direction (R has eigenvalues {:.3e} and {:.3e}): \
+             weight the accelerations that the two forces move differently (pitch or passenger with body)",
+            eig.min(),
+            eig.max()
+        )));
+    }
     let rinv = r.clone().try_inverse().ok_or(PreviewError::Singular("R"))?;
     let mut ak = a - b * &rinv * n.transpose();
     let mut gk = b * &rinv * b.transpose();

@@ -54,6 +54,7 @@
 use crate::policy::{Policy, Requirements};
 use halfcar_env::damper::SemiActiveMap;
 use halfcar_env::lqr::{LqrDesign, LqrError};
+use halfcar_env::preview::{PreviewError, PreviewLqr};
 use halfcar_env::params::{Config, ControlMode, ObservationPreset};
 use halfcar_protocol::EnvSpec;
 use std::path::Path;
@@ -79,7 +80,10 @@ pub const HYBRID_ACTIVE: (f64, f64) = (0.75, 1500.0);
 pub const HYBRID_SEMI: (f64, f64) = (0.75, 4000.0);
 
 /// The names [`by_name`] knows (anything else is taken as a trained policy file).
-pub const BASELINE_NAMES: [&str; 6] = ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr"];
+pub const BASELINE_NAMES: [&str; 7] = ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr", "preview-lqr"];
+
+/// Keys of a spec that set one of the LQRs' design weights ρ1..ρ5 (MODEL.md §6), in order.
+pub const WEIGHT_KEYS: [&str; 5] = ["body", "pitch", "passenger", "travel", "tyre"];
 
 /// Errors of building a baseline policy.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -95,7 +99,7 @@ pub enum BaselineError {
         got: ControlMode,
     },
     /// A malformed policy spec.
-    #[error("policy spec {spec:?}: {reason} (expected NAME[@active|@semi_active][:KEY=VALUE...], NAME one of {names}, KEY c or alpha)", names = BASELINE_NAMES.join(", "))]
+    #[error("policy spec {spec:?}: {reason} (expected NAME[@active|@semi_active][:KEY=VALUE...], NAME one of {names}, KEY c or alpha, or for the LQRs a design weight {weights})", names = BASELINE_NAMES.join(", "), weights = WEIGHT_KEYS.join(", "))]
     Spec {
         /// The spec given.
         spec: String,
@@ -105,6 +109,9 @@ pub enum BaselineError {
     /// The LQR design failed.
     #[error("LQR design: {0}")]
     Lqr(#[from] LqrError),
+    /// The preview LQR cannot be designed for this config.
+    #[error("preview-lqr: {0}")]
+    Preview(#[from] PreviewError),
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -427,6 +434,66 @@ impl Policy for ClippedLqr {
     }
 }
 
+/// The optimal linear controller with road preview ([`PreviewLqr`]): discrete LQR at the
+/// physics step on the delayed-road plant augmented with every front-road sample from the
+/// look-ahead horizon (`road.preview`) to the rear wheel, reading the `preview_state`
+/// observation; `a = u / F_max` clipped. Needs `road.rear = "delayed"` and `sim.substeps = 1`.
+/// Exactly (linear damper, class C, 20 m/s, 2 ms, end-of-step cost as the env measures it):
+/// J̄ 0.561 with the wheelbase preview alone, 0.387 with 0.1 s of look-ahead, 0.325 with 0.5 s.
+#[derive(Clone, Debug)]
+pub struct PreviewLqrPolicy {
+    /// The design.
+    pub design: PreviewLqr,
+    k: [Vec<f64>; 2],
+    max_force: f64,
+    scales: Option<Vec<f64>>,
+}
+
+impl PreviewLqrPolicy {
+    /// For `config` (active mode, delayed road, one physics step per action).
+    pub fn new(config: &Config) -> Result<Self, BaselineError> {
+        if config.control.mode != ControlMode::Active {
+            let got = config.control.mode;
+            return Err(BaselineError::Mode { policy: "preview-lqr".into(), needs: "active".into(), got });
+        }
+        let design = PreviewLqr::new(config)?;
+        let nz = design.plant.nz();
+        let k = std::array::from_fn(|i| (0..nz).map(|j| design.dare.k[(i, j)]).collect());
+        Ok(Self { design, k, max_force: config.control.max_force, scales: None })
+    }
+}
+
+impl Policy for PreviewLqrPolicy {
+    fn name(&self) -> String {
+        format!("preview-lqr@active ({:.3} s look-ahead)", self.design.lead as f64 * self.design.plant.h)
+    }
+    fn requirements(&self) -> Requirements {
+        Requirements { observation: Some(ObservationPreset::PreviewState), mode: Some(ControlMode::Active) }
+    }
+    fn reset(&mut self, spec: &EnvSpec) {
+        let nz = self.k[0].len();
+        assert!(
+            spec.obs_dim == nz && spec.obs_names.first().map(String::as_str) == Some("z_p"),
+            "preview-lqr reads observation = \"preview_state\" with {nz} channels for its look-ahead (the env reports {} channels starting {:?})",
+            spec.obs_dim,
+            spec.obs_names.first()
+        );
+        self.scales = Some(spec.obs_scales.clone());
+    }
+    fn act(&mut self, spec: &EnvSpec, obs: &[f32], actions: &mut [f32]) {
+        if self.scales.is_none() {
+            self.reset(spec);
+        }
+        let s = self.scales.as_deref().expect("set above");
+        for (row, act) in obs.chunks_exact(spec.obs_dim).zip(actions.chunks_exact_mut(spec.act_dim)) {
+            for i in 0..2 {
+                let u: f64 = -row.iter().zip(s).zip(&self.k[i]).map(|((o, sc), k)| k * (*o as f64 * sc)).sum::<f64>();
+                act[i] = (u / self.max_force).clamp(-1.0, 1.0) as f32;
+            }
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // By name
 
@@ -441,6 +508,9 @@ pub struct PolicySpec {
     pub gain: Option<f64>,
     /// Blend `alpha`, overriding the default (hybrid only).
     pub alpha: Option<f64>,
+    /// Design weights ρ1..ρ5 of the LQRs, each overriding `cost.weights` for the design only
+    /// (the env still measures J with the config's weights).
+    pub weights: [Option<f64>; 5],
 }
 
 impl PolicySpec {
@@ -465,12 +535,22 @@ impl PolicySpec {
             Some(m) if m == "passive" => Some(ControlMode::Passive),
             Some(m) => return Err(err(&format!("unknown mode {m:?} (active, semi_active)"))),
         };
-        let mut out = Self { name, mode, gain: None, alpha: None };
+        let mut out = Self { name, mode, gain: None, alpha: None, weights: [None; 5] };
         for kv in parts {
             let (k, v) = kv.split_once('=').ok_or_else(|| err(&format!("{kv:?} is not KEY=VALUE")))?;
             let v: f64 = v.trim().parse().map_err(|_| err(&format!("{v:?} is not a number")))?;
             if !v.is_finite() {
                 return Err(err(&format!("{k} = {v} must be finite")));
+            }
+            if let Some(i) = WEIGHT_KEYS.iter().position(|w| *w == k.trim()) {
+                if !out.name.contains("lqr") {
+                    return Err(err(&format!("{k} is a design weight of the LQRs, not of {}", out.name)));
+                }
+                if !(0.0..=1e6).contains(&v) {
+                    return Err(err(&format!("{k} = {v} must be in [0, 1e6]")));
+                }
+                out.weights[i] = Some(v);
+                continue;
             }
             match k.trim() {
                 "c" | "gain" if v >= 0.0 => out.gain = Some(v),
@@ -491,10 +571,23 @@ impl PolicySpec {
             "passive" => c.control.mode = ControlMode::Passive,
             "lqr" => c.control.mode = self.mode.unwrap_or(ControlMode::Active),
             "clipped-lqr" => c.control.mode = self.mode.unwrap_or(ControlMode::SemiActive),
+            "preview-lqr" => c.control.mode = self.mode.unwrap_or(ControlMode::Active),
             _ => {
                 if let Some(m) = self.mode {
                     c.control.mode = m;
                 }
+            }
+        }
+        c
+    }
+
+    /// The config an LQR is designed for: the design weights applied. The normalisation
+    /// (`ms(·)`) does not depend on the weights, so only the trade-off changes.
+    fn design_config(&self, config: &Config) -> Config {
+        let mut c = config.clone();
+        for (w, v) in c.cost.weights.iter_mut().zip(self.weights) {
+            if let Some(v) = v {
+                *w = v;
             }
         }
         c
@@ -518,8 +611,9 @@ impl PolicySpec {
                 let (a, g) = if semi { HYBRID_SEMI } else { HYBRID_ACTIVE };
                 Box::new(Hook::new(&c, self.alpha.unwrap_or(a), self.gain.unwrap_or(g))?)
             }
-            "lqr" => Box::new(Lqr::new(&c)?),
-            "clipped-lqr" => Box::new(ClippedLqr::new(&c)?),
+            "lqr" => Box::new(Lqr::new(&self.design_config(&c))?),
+            "clipped-lqr" => Box::new(ClippedLqr::new(&self.design_config(&c))?),
+            "preview-lqr" => Box::new(PreviewLqrPolicy::new(&self.design_config(&c))?),
             other => unreachable!("parse admits only baseline names, got {other}"),
         })
     }

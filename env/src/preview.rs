@@ -403,11 +403,32 @@ impl PreviewLqr {
         Self::design(config, h, config.road.lead_steps(h), Sampling::EndOfStep)
     }
 
+    /// [`Self::new`] with a design weight per cost channel (the seven outputs of
+    /// [`crate::linear::OUTPUT_NAMES`]; the travel and tyre channels count half, as ρ4 and ρ5 do
+    /// in MODEL.md §6). The env still measures J with the config's weights.
+    pub fn with_weights(config: &Config, weights: &[f64; 7]) -> Result<Self, PreviewError> {
+        check(config)?;
+        let h = config.sim.dt;
+        Self::design_with(config, h, config.road.lead_steps(h), Sampling::EndOfStep, &multipliers(config, weights))
+    }
+
     /// Designs it at step `h` with `lead` steps of look-ahead (the road's and the cost's
     /// parameters from `config`; the rear road is taken as delayed).
     pub fn design(config: &Config, h: f64, lead: usize, sampling: Sampling) -> Result<Self, PreviewError> {
-        let plant = DiscretePlant::delayed(config, h, lead, sampling);
         let mult = PassiveReference::new(config).cost_multipliers(&config.cost.weights);
+        Self::design_with(config, h, lead, sampling, &mult)
+    }
+
+    /// Designs it for the cost multipliers `mult` (`J = Σ mult_i y_i²`).
+    pub fn design_with(
+        config: &Config,
+        h: f64,
+        lead: usize,
+        sampling: Sampling,
+        mult: &[f64; 7],
+    ) -> Result<Self, PreviewError> {
+        let plant = DiscretePlant::delayed(config, h, lead, sampling);
+        let mult = *mult;
         let (q, n, r) = plant.cost(&mult);
         let dare = dare(&plant.a, &plant.b, &q, &r, &n)?;
         Ok(Self { plant, mult, dare, lead })
@@ -417,6 +438,13 @@ impl PreviewLqr {
     pub fn statistics(&self) -> Result<Statistics, PreviewError> {
         self.plant.evaluate(&self.dare.k, &self.mult)
     }
+}
+
+/// Cost multipliers `ρ_i / ms_i` for one weight per channel (travel and tyre halved).
+pub fn multipliers(config: &Config, weights: &[f64; 7]) -> [f64; 7] {
+    let ms = PassiveReference::new(config).ms;
+    let half = [1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 0.5];
+    std::array::from_fn(|i| half[i] * weights[i] / ms[i])
 }
 
 /// The discrete LQR designed on the independent-road model (no knowledge of the road ahead, nor

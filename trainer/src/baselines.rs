@@ -82,8 +82,11 @@ pub const HYBRID_SEMI: (f64, f64) = (0.75, 4000.0);
 /// The names [`by_name`] knows (anything else is taken as a trained policy file).
 pub const BASELINE_NAMES: [&str; 7] = ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr", "preview-lqr"];
 
-/// Keys of a spec that set one of the LQRs' design weights ρ1..ρ5 (MODEL.md §6), in order.
-pub const WEIGHT_KEYS: [&str; 5] = ["body", "pitch", "passenger", "travel", "tyre"];
+/// Keys of a spec that set the LQRs' design weight of one cost channel (MODEL.md §6's ρ, the
+/// travel and tyre channels per axle), in [`halfcar_env::linear::OUTPUT_NAMES`] order; `travel`
+/// and `tyre` set both axles (ρ4, ρ5).
+pub const WEIGHT_KEYS: [&str; 7] =
+    ["body", "pitch", "passenger", "front_travel", "rear_travel", "front_tyre", "rear_tyre"];
 
 /// Errors of building a baseline policy.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -452,11 +455,18 @@ pub struct PreviewLqrPolicy {
 impl PreviewLqrPolicy {
     /// For `config` (active mode, delayed road, one physics step per action).
     pub fn new(config: &Config) -> Result<Self, BaselineError> {
+        let w = &config.cost.weights;
+        Self::with_weights(config, &[w[0], w[1], w[2], w[3], w[3], w[4], w[4]])
+    }
+
+    /// Designed with its own weight per cost channel ([`WEIGHT_KEYS`] order; ρ, the travel and
+    /// tyre channels counting half as in MODEL.md §6).
+    pub fn with_weights(config: &Config, weights: &[f64; 7]) -> Result<Self, BaselineError> {
         if config.control.mode != ControlMode::Active {
             let got = config.control.mode;
             return Err(BaselineError::Mode { policy: "preview-lqr".into(), needs: "active".into(), got });
         }
-        let design = PreviewLqr::new(config)?;
+        let design = PreviewLqr::with_weights(config, weights)?;
         let nz = design.plant.nz();
         let k = std::array::from_fn(|i| (0..nz).map(|j| design.dare.k[(i, j)]).collect());
         Ok(Self { design, k, max_force: config.control.max_force, scales: None })
@@ -508,9 +518,9 @@ pub struct PolicySpec {
     pub gain: Option<f64>,
     /// Blend `alpha`, overriding the default (hybrid only).
     pub alpha: Option<f64>,
-    /// Design weights ρ1..ρ5 of the LQRs, each overriding `cost.weights` for the design only
-    /// (the env still measures J with the config's weights).
-    pub weights: [Option<f64>; 5],
+    /// Design weights of the LQRs per cost channel ([`WEIGHT_KEYS`]), each overriding the
+    /// config's ρ for the design only (the env still measures J with the config's weights).
+    pub weights: [Option<f64>; 7],
 }
 
 impl PolicySpec {
@@ -535,21 +545,31 @@ impl PolicySpec {
             Some(m) if m == "passive" => Some(ControlMode::Passive),
             Some(m) => return Err(err(&format!("unknown mode {m:?} (active, semi_active)"))),
         };
-        let mut out = Self { name, mode, gain: None, alpha: None, weights: [None; 5] };
+        let mut out = Self { name, mode, gain: None, alpha: None, weights: [None; 7] };
         for kv in parts {
             let (k, v) = kv.split_once('=').ok_or_else(|| err(&format!("{kv:?} is not KEY=VALUE")))?;
             let v: f64 = v.trim().parse().map_err(|_| err(&format!("{v:?} is not a number")))?;
             if !v.is_finite() {
                 return Err(err(&format!("{k} = {v} must be finite")));
             }
-            if let Some(i) = WEIGHT_KEYS.iter().position(|w| *w == k.trim()) {
+            let channels: &[usize] = match k.trim() {
+                "travel" => &[3, 4],
+                "tyre" => &[5, 6],
+                key => match WEIGHT_KEYS.iter().position(|w| *w == key) {
+                    Some(i) => std::slice::from_ref(&[0, 1, 2, 3, 4, 5, 6][i]),
+                    None => &[],
+                },
+            };
+            if !channels.is_empty() {
                 if !out.name.contains("lqr") {
                     return Err(err(&format!("{k} is a design weight of the LQRs, not of {}", out.name)));
                 }
                 if !(0.0..=1e6).contains(&v) {
                     return Err(err(&format!("{k} = {v} must be in [0, 1e6]")));
                 }
-                out.weights[i] = Some(v);
+                for &i in channels {
+                    out.weights[i] = Some(v);
+                }
                 continue;
             }
             match k.trim() {
@@ -581,16 +601,27 @@ impl PolicySpec {
         c
     }
 
-    /// The config an LQR is designed for: the design weights applied. The normalisation
-    /// (`ms(·)`) does not depend on the weights, so only the trade-off changes.
-    fn design_config(&self, config: &Config) -> Config {
-        let mut c = config.clone();
-        for (w, v) in c.cost.weights.iter_mut().zip(self.weights) {
-            if let Some(v) = v {
-                *w = v;
-            }
+    /// The per-channel design weights: the spec's where given, the config's ρ otherwise.
+    pub fn design_weights(&self, config: &Config) -> [f64; 7] {
+        let w = &config.cost.weights;
+        let base = [w[0], w[1], w[2], w[3], w[3], w[4], w[4]];
+        std::array::from_fn(|i| self.weights[i].unwrap_or(base[i]))
+    }
+
+    /// The config the continuous LQRs are designed for: the design weights as `cost.weights`
+    /// (they have one weight per travel and tyre pair). The normalisation (`ms(·)`) does not
+    /// depend on the weights, so only the trade-off changes.
+    fn design_config(&self, config: &Config) -> Result<Config, BaselineError> {
+        let w = self.design_weights(config);
+        if w[3] != w[4] || w[5] != w[6] {
+            return Err(BaselineError::Spec {
+                spec: self.name.clone(),
+                reason: "separate front and rear design weights are for preview-lqr; use travel= and tyre= here".into(),
+            });
         }
-        c
+        let mut c = config.clone();
+        c.cost.weights = [w[0], w[1], w[2], w[3], w[5]];
+        Ok(c)
     }
 
     /// Builds the policy for `config` (after [`Self::config_for`]).
@@ -611,9 +642,9 @@ impl PolicySpec {
                 let (a, g) = if semi { HYBRID_SEMI } else { HYBRID_ACTIVE };
                 Box::new(Hook::new(&c, self.alpha.unwrap_or(a), self.gain.unwrap_or(g))?)
             }
-            "lqr" => Box::new(Lqr::new(&self.design_config(&c))?),
-            "clipped-lqr" => Box::new(ClippedLqr::new(&self.design_config(&c))?),
-            "preview-lqr" => Box::new(PreviewLqrPolicy::new(&self.design_config(&c))?),
+            "lqr" => Box::new(Lqr::new(&self.design_config(&c)?)?),
+            "clipped-lqr" => Box::new(ClippedLqr::new(&self.design_config(&c)?)?),
+            "preview-lqr" => Box::new(PreviewLqrPolicy::with_weights(&c, &self.design_weights(&c))?),
             other => unreachable!("parse admits only baseline names, got {other}"),
         })
     }

@@ -17,4 +17,5 @@ pub mod plot;
 pub mod policy;
 pub mod policy_file;
 pub mod report;
+pub mod table1;
 pub mod train;

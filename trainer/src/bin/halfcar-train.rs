@@ -26,6 +26,8 @@ enum Cmd {
     Benchmark(cli::benchmark::BenchmarkArgs),
     /// Write the paper's figures and Table 1 for a policy against a baseline.
     Report(cli::report::ReportArgs),
+    /// Search preview-LQR design weights that beat all six of the paper's Table 1 improvements.
+    TunePreview(cli::tune_preview::TunePreviewArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -34,5 +36,6 @@ fn main() -> anyhow::Result<()> {
         Cmd::Evaluate(a) => cli::evaluate::run(a),
         Cmd::Benchmark(a) => cli::benchmark::run(a),
         Cmd::Report(a) => cli::report::run(a),
+        Cmd::TunePreview(a) => cli::tune_preview::run(a),
     }
 }

@@ -4,3 +4,4 @@ pub mod benchmark;
 pub mod evaluate;
 pub mod report;
 pub mod train;
+pub mod tune_preview;

@@ -1,7 +1,10 @@
 //! Throughput of `BatchEnv::step` (car-steps/s) at N = 1, 64, 4096 and 65 536 with the default
 //! config (MODEL.md defaults: asymmetric damper, class C, 20 m/s, independent roads, active mode,
 //! `sensors` observations, metrics on), plus the delayed-road and `full`-observation variants at
-//! 4096. Run: `cargo bench -p halfcar-env --bench step`.
+//! 4096, and road preview at 4096 (issue 9): the delayed road with `sensors` observations (the
+//! baseline of the comparison), the same road generated 0.1 s / 0.5 s ahead, and the `preview`
+//! observation (sensors + 2 × 8 road samples) on it. Run: `cargo bench -p halfcar-env --bench step`
+//! (`-- preview` for the preview rows alone).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use halfcar_env::{BatchEnv, Config};
@@ -58,5 +61,26 @@ fn bench_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_step);
+fn bench_preview(c: &mut Criterion) {
+    use halfcar_env::params::ObservationPreset;
+    let mut g = c.benchmark_group("preview");
+    g.warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
+    let n = 4096;
+    g.throughput(Throughput::Elements(n as u64));
+    for (label, preview, obs) in [
+        ("delayed_sensors", 0.0, ObservationPreset::Sensors),
+        ("ahead_0.1s_sensors", 0.1, ObservationPreset::Sensors),
+        ("ahead_0.1s_preview_obs", 0.1, ObservationPreset::Preview),
+        ("ahead_0.5s_preview_obs", 0.5, ObservationPreset::Preview),
+    ] {
+        let mut c = Config::delayed_road();
+        c.road.preview = preview;
+        c.observation = obs;
+        let (mut env, mut b) = setup(c, n);
+        g.bench_with_input(BenchmarkId::new(label, n), &n, |bench, _| bench.iter(|| step(&mut env, &mut b)));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_preview);
 criterion_main!(benches);

@@ -629,12 +629,27 @@ fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, d: &Derived, newe
                     }
                 }
             }
+            // the road taps, 32 at a time: interpolated lane by lane into a tap-major block
+            // (contiguous, vectorised), then transposed into the rows. Writing the rows straight
+            // from the history (a gather per value) cost as much as the physics.
             let hl = k.hist_len;
-            for (c, tap) in d.taps.iter().enumerate() {
-                let (a, b) = (&t.hist[(newest + hl - tap.lag) % hl], &t.hist[(newest + 2 * hl - tap.lag - 1) % hl]);
-                let s = inv[head + c];
+            const GROUP: usize = 32;
+            let mut block = [[0f32; LANES]; GROUP];
+            for (g, taps) in d.taps.chunks(GROUP).enumerate() {
+                let base = head + g * GROUP;
+                for ((tap, dst), s) in taps.iter().zip(block.iter_mut()).zip(&inv[base..]) {
+                    let a = &t.hist[(newest + hl - tap.lag) % hl];
+                    let b = &t.hist[(newest + 2 * hl - tap.lag - 1) % hl];
+                    let (wa, wb) = ((1.0 - tap.frac) * s, tap.frac * s);
+                    for l in 0..LANES {
+                        dst[l] = (wa * a[l] + wb * b[l]) as f32;
+                    }
+                }
+                let n = taps.len();
                 for (l, row) in out.chunks_exact_mut(od).enumerate() {
-                    row[head + c] = (((1.0 - tap.frac) * a[l] + tap.frac * b[l]) * s) as f32;
+                    for (o, src) in row[base..base + n].iter_mut().zip(&block[..n]) {
+                        *o = src[l];
+                    }
                 }
             }
         }

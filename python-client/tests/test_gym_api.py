@@ -25,9 +25,18 @@ def test_check_env_with_warnings_as_errors() -> None:
         env.close()
 
 
-@pytest.mark.parametrize("observation,dim", [("paper", 1), ("sensors", 9), ("full", 12)])
+# road preview (delayed road, 0.1 s ahead, 2 x 4 road samples); preview_state holds the 10
+# mechanical states and every road sample from 100 steps ahead to 141 behind the front wheel
+PREVIEW = {"road": {"rear": "delayed", "preview": 0.1, "preview_samples": 4}}
+
+
+@pytest.mark.parametrize(
+    "observation,dim",
+    [("paper", 1), ("sensors", 9), ("full", 12), ("preview", 9 + 8), ("preview_state", 10 + 100 + 142)],
+)
 def test_make_spaces_and_presets(observation: str, dim: int) -> None:
-    env = gym.make(halfcar_gym.ENV_ID, observation=observation, control_mode="semi_active", config=SHORT)
+    config = {**SHORT, **PREVIEW} if observation.startswith("preview") else SHORT
+    env = gym.make(halfcar_gym.ENV_ID, observation=observation, control_mode="semi_active", config=config)
     try:
         u = env.unwrapped
         assert isinstance(u, HalfCarEnv)

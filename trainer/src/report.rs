@@ -248,20 +248,35 @@ fn sig4(v: f64) -> String {
     format!("{v:.dec$}")
 }
 
-/// `table1.md`: the paper's six rows, a rule, then the project's extra rows.
+/// `table1.md`: the paper's six rows with the paper's own improvement beside ours and the margin
+/// (the worst of the six differences, [`crate::table1::margin`]: positive when every one of the
+/// paper's improvements is beaten), a rule, then the project's extra rows.
 pub fn table_markdown(rows: &[TableRow], policy: &str, baseline: &str) -> String {
-    let mut s =
-        format!("| metric | unit | before ({baseline}) | after ({policy}) | improvement |\n|---|---|---:|---:|---:|\n");
+    let mut s = format!(
+        "| metric | unit | before ({baseline}) | after ({policy}) | improvement | paper's improvement |\n\
+         |---|---|---:|---:|---:|---:|\n"
+    );
     let val = |v: &serde_json::Value| match v {
         serde_json::Value::String(t) => t.clone(),
         v => v.as_f64().map(sig4).unwrap_or_else(|| "–".into()),
     };
+    let paper = crate::table1::paper_targets();
+    let mut ours = [f64::NAN; PAPER_TABLE_ROWS];
     for (i, r) in rows.iter().enumerate() {
         if i == PAPER_TABLE_ROWS {
-            s.push_str("| *beyond the paper's table* | | | | |\n");
+            let m = crate::table1::margin(&ours, &paper);
+            let verdict = if m > 0.0 { "every one of the paper's six improvements beaten" } else { "not all six beaten" };
+            let _ = writeln!(s, "| **margin** (worst improvement − paper's) | pp | | | **{m:+.1}** | {verdict} |");
+            s.push_str("| *beyond the paper's table* | | | | | |\n");
         }
         let imp = r.improvement_pct.map(|p| format!("{p:.1} %")).unwrap_or_else(|| "–".into());
-        let _ = writeln!(s, "| {} | {} | {} | {} | {} |", r.label, r.unit, val(&r.before), val(&r.after), imp);
+        let theirs = if i < PAPER_TABLE_ROWS {
+            ours[i] = r.improvement_pct.unwrap_or(f64::NAN);
+            format!("{:.1} %", paper[i])
+        } else {
+            String::new()
+        };
+        let _ = writeln!(s, "| {} | {} | {} | {} | {} | {} |", r.label, r.unit, val(&r.before), val(&r.after), imp, theirs);
     }
     s
 }
@@ -577,7 +592,8 @@ fn score(dir: &Path, name: &str) -> Option<f64> {
     v["scores"].as_array()?.iter().find(|s| s["name"] == name)?["j"].as_f64()
 }
 
-/// `convergence.png/svg` from `log.csv`, with the passive and LQR levels from `policy.json`.
+/// `convergence.png/svg` from `log.csv`, with the passive, LQR and (delayed roads) preview-LQR
+/// levels from `policy.json`.
 fn convergence(dir: &Path, out: &Path, files: &mut Vec<PathBuf>) -> Result<(String, String, String)> {
     let (h, rows) = read_csv(&dir.join("log.csv"))?;
     let g = column(&h, &rows, "generation").context("log.csv has no generation column")?;
@@ -588,7 +604,7 @@ fn convergence(dir: &Path, out: &Path, files: &mut Vec<PathBuf>) -> Result<(Stri
     }
     let (g0, g1) = (g.first().copied().unwrap_or(0.0), g.last().copied().unwrap_or(1.0).max(1.0));
     let mut levels = Vec::new();
-    for (name, color) in [("passive", BASELINE_COLOR), ("LQR", PALETTE[2])] {
+    for (name, color) in [("passive", BASELINE_COLOR), ("LQR", PALETTE[2]), ("preview-LQR", PALETTE[3])] {
         if let Some(j) = score(dir, name) {
             let mut s =
                 Series::new(format!("{name} (held-out roads): {j:.3}"), &[g0, g1], &[j, j], color, Stroke::Dotted);

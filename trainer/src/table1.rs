@@ -198,6 +198,13 @@ mod tests {
     }
 
     #[test]
+    fn the_report_table_lists_the_paper_rows_in_this_order() {
+        for (i, (k, _)) in PAPER_TABLE1.iter().enumerate() {
+            assert_eq!(crate::report::TABLE_ROWS[i].0, *k);
+        }
+    }
+
+    #[test]
     fn weights_decode_around_the_default() {
         assert_eq!(weights_of(&[0.0; 7]), [0.2; 7]);
         assert!((weights_of(&[1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0])[0] - 2.0).abs() < 1e-12);

@@ -876,6 +876,16 @@ fn lqr_score(env: &EnvChoice, config: &Config, cars: usize, seed: u64) -> Option
     heldout(env, &c, &mut pol, cars, seed).ok()
 }
 
+/// The preview LQR's held-out J̄ when the config admits one (delayed road, one physics step per
+/// action, active mode), `None` otherwise.
+fn preview_lqr_score(env: &EnvChoice, config: &Config, cars: usize, seed: u64) -> Option<f64> {
+    if config.road.rear != halfcar_env::params::RearRoad::Delayed {
+        return None;
+    }
+    let (mut pol, c) = crate::baselines::by_name("preview-lqr", config).ok()?;
+    heldout(env, &c, pol.as_mut(), cars, seed).ok()
+}
+
 /// Trains (or resumes) and writes `policy.bin`, `policy.json`, `log.csv` into `opts.out`.
 pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult> {
     let spec = &opts.spec;
@@ -933,17 +943,21 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
     let run_champ = |c: &mut NetPolicy| heldout(&spec.env, &ecfg, c, p.heldout_cars, spec.seed);
     let run_passive = || heldout(&spec.env, &ecfg, &mut Passive, p.heldout_cars, spec.seed);
     let run_lqr = || lqr_score(&spec.env, &config, p.heldout_cars, spec.seed);
-    let ((champ_j, passive_j), lqr_j) = if spec.env == EnvChoice::Local {
-        rayon::join(|| rayon::join(|| run_champ(&mut champ), run_passive), run_lqr)
+    let run_preview = || preview_lqr_score(&spec.env, &config, p.heldout_cars, spec.seed);
+    let ((champ_j, passive_j), (lqr_j, preview_j)) = if spec.env == EnvChoice::Local {
+        rayon::join(|| rayon::join(|| run_champ(&mut champ), run_passive), || rayon::join(run_lqr, run_preview))
     } else {
-        ((run_champ(&mut champ), run_passive()), run_lqr())
+        ((run_champ(&mut champ), run_passive()), (run_lqr(), run_preview()))
     };
     let (champ_j, passive_j) = (champ_j?, passive_j?);
     let mut scores = vec![
         Score { name: "passive".into(), observation: "-".into(), j: Some(passive_j) },
         Score { name: "LQR".into(), observation: "full".into(), j: lqr_j },
-        Score { name: champ.name.clone(), observation: obs_name(p.observation), j: Some(champ_j) },
     ];
+    if config.road.rear == halfcar_env::params::RearRoad::Delayed {
+        scores.push(Score { name: "preview-LQR".into(), observation: "preview_state".into(), j: preview_j });
+    }
+    scores.push(Score { name: champ.name.clone(), observation: obs_name(p.observation), j: Some(champ_j) });
     let scales = observation_channels(&ecfg).1;
     let (saved, saved_j, fit) = match spec.pipeline {
         Pipeline::Neuro => (champ, champ_j, None),

@@ -192,14 +192,14 @@ fn preset_for(args: &TrainArgs) -> Result<Preset> {
 pub fn summary(res: &TrainResult, out: &std::path::Path) -> String {
     let mut s = String::new();
     let passive = res.scores.first().and_then(|x| x.j);
-    s += &format!("\n{:<44} {:<8} {:>10} {:>12}\n", "controller (held-out roads)", "obs", "J̄", "vs passive");
+    s += &format!("\n{:<44} {:<13} {:>10} {:>12}\n", "controller (held-out roads)", "obs", "J̄", "vs passive");
     for sc in &res.scores {
         match sc.j {
             Some(j) => {
                 let rel = passive.map(|p| format!("{:+.1} %", 100.0 * (j / p - 1.0))).unwrap_or_default();
-                s += &format!("{:<44} {:<8} {:>10.4} {:>12}\n", sc.name, sc.observation, j, rel);
+                s += &format!("{:<44} {:<13} {:>10.4} {:>12}\n", sc.name, sc.observation, j, rel);
             }
-            None => s += &format!("{:<44} {:<8} {:>10}\n", format!("{}: not available", sc.name), sc.observation, "-"),
+            None => s += &format!("{:<44} {:<13} {:>10}\n", format!("{}: not available", sc.name), sc.observation, "-"),
         }
     }
     if let Some(f) = &res.fit {

@@ -11,6 +11,13 @@
 //! cars of the per-car metric `J` (time-mean cost after warm-up, MODEL.md §6); fitness is `1/J̄`.
 //! A car that diverges scores `J = 100`.
 //!
+//! With `fitness = margin` ([`Fitness::Margin`], `train --fitness margin`) the fitness is instead
+//! the margin over the paper's Table 1 ([`crate::table1::margin`]): the worst of the six
+//! improvements over the passive car minus the paper's, the passive car driving the same K roads
+//! in the same batch (a zero network is exactly passive), each RMS pooled over the K cars. The
+//! finalists are then ranked by their margin on the validation roads, and the held-out margin
+//! is reported beside J̄. A car that diverges makes its individual's margin −∞.
+//!
 //! ## Seeds
 //! Training roads use streams below 2⁶¹, the finalists' validation roads `[2⁶¹, 2⁶²)`, the
 //! held-out roads (final champion, passive and LQR) `[2⁶³, 2⁶³ + 2⁶⁰)`: held-out roads are never
@@ -48,6 +55,17 @@ use std::time::Instant;
 
 /// J of a car that diverged (terminated) during a fitness episode.
 pub const DIVERGED_J: f64 = 100.0;
+
+/// What the GA maximises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Fitness {
+    /// `1/J̄` (the paper).
+    #[default]
+    InverseJ,
+    /// The worst Table 1 improvement over passive minus the paper's (percentage points).
+    Margin,
+}
 
 /// Which pipeline.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -170,6 +188,9 @@ pub struct Preset {
     pub validation_roads: usize,
     /// Held-out roads for the champion and the baselines.
     pub heldout_cars: usize,
+    /// What the GA maximises.
+    #[serde(default)]
+    pub fitness: Fitness,
 }
 
 impl Preset {
@@ -203,6 +224,7 @@ impl Preset {
             finalists: 5,
             validation_roads: 32,
             heldout_cars: 64,
+            fitness: Fitness::InverseJ,
         }
     }
 
@@ -260,6 +282,7 @@ impl Preset {
             finalists: 5,
             validation_roads: 32,
             heldout_cars: 64,
+            fitness: Fitness::InverseJ,
         }
     }
 
@@ -356,8 +379,48 @@ impl EnvChoice {
     }
 }
 
+/// One individual's result on its K roads: J̄ and the mean squares of the six Table 1 metrics
+/// pooled over the cars (∞ when a car diverged).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Episode {
+    /// Mean over the cars of the metric `J`.
+    pub j: f64,
+    /// Mean over the cars of the squared Table 1 RMS values ([`crate::table1::PAPER_TABLE1`]).
+    pub ms: [f64; 6],
+}
+
+impl Episode {
+    /// The pooled RMS values.
+    pub fn rms(&self) -> [f64; 6] {
+        self.ms.map(f64::sqrt)
+    }
+    /// The margin over the paper's Table 1 against `passive` on the same roads.
+    pub fn margin(&self, passive: &Episode) -> f64 {
+        let imp = crate::table1::improvements(&self.rms(), &passive.rms());
+        let m = crate::table1::margin(&imp, &crate::table1::paper_targets());
+        if m.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            m
+        }
+    }
+    /// The mean of per-car results, summed in car order (so `j` is what `episode_j` gives).
+    fn mean(cars: &[Episode]) -> Episode {
+        let n = cars.len() as f64;
+        Episode {
+            j: cars.iter().map(|c| c.j).sum::<f64>() / n,
+            ms: std::array::from_fn(|i| cars.iter().map(|c| c.ms[i]).sum::<f64>() / n),
+        }
+    }
+}
+
 /// Runs one episode and returns the mean over the cars of the metric `J`.
 pub fn episode_j(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Result<f64> {
+    Ok(episode(env, policy, seed)?.j)
+}
+
+/// Runs one episode and returns its [`Episode`] over all the env's cars.
+pub fn episode(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Result<Episode> {
     let spec = env.spec().clone();
     let n = spec.num_envs;
     let mut obs = vec![0.0f32; n * spec.obs_dim];
@@ -375,26 +438,37 @@ pub fn episode_j(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Re
             *d |= t != 0;
         }
     }
-    Ok(car_js(&env.metrics()?, &dead)?.iter().sum::<f64>() / n as f64)
+    Ok(Episode::mean(&car_episodes(&env.metrics()?, &dead)?))
 }
 
 /// Evaluates a generation on common roads.
 pub trait Evaluator {
     /// Observation spec of the training env.
     fn spec(&self) -> &EnvSpec;
-    /// J̄ of each policy over the K roads starting at `seed`.
-    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<f64>>;
+    /// Each policy's [`Episode`] over the K roads starting at `seed`.
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>>;
 }
 
-/// Per-car J̄ of an episode's metrics, a car that terminated (diverged) or exceeded it scoring
-/// [`DIVERGED_J`].
-fn car_js(m: &halfcar_protocol::Metrics, dead: &[bool]) -> Result<Vec<f64>> {
+/// Per-car results of an episode's metrics, a car that terminated (diverged) or exceeded it
+/// scoring [`DIVERGED_J`] (and infinite mean squares).
+fn car_episodes(m: &halfcar_protocol::Metrics, dead: &[bool]) -> Result<Vec<Episode>> {
     let c = m.column("J").context("the env reports no metric J")?;
+    let cols: Vec<usize> = crate::table1::PAPER_TABLE1
+        .iter()
+        .map(|(key, _)| m.column(key).with_context(|| format!("the env reports no metric {key}")))
+        .collect::<Result<_>>()?;
     let k = m.names.len();
     Ok(dead
         .iter()
         .enumerate()
-        .map(|(i, &d)| if d { DIVERGED_J } else { m.values[i * k + c].min(DIVERGED_J) })
+        .map(|(i, &d)| {
+            let j = m.values[i * k + c];
+            if d || !(j <= DIVERGED_J) {
+                Episode { j: DIVERGED_J, ms: [f64::INFINITY; 6] }
+            } else {
+                Episode { j, ms: std::array::from_fn(|q| m.values[i * k + cols[q]].powi(2)) }
+            }
+        })
         .collect())
 }
 
@@ -424,7 +498,7 @@ impl Evaluator for LocalEvaluator {
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }
-    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<f64>> {
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
         let k = self.roads;
         let n = policies.len();
         let groups = rayon::current_num_threads().clamp(1, n.max(1));
@@ -442,7 +516,7 @@ impl Evaluator for LocalEvaluator {
             }
         }
         let spec = &self.spec;
-        let js: Vec<Result<Vec<f64>>> = self
+        let js: Vec<Result<Vec<Episode>>> = self
             .groups
             .par_iter_mut()
             .zip(policies.par_chunks_mut(per))
@@ -470,9 +544,9 @@ impl Evaluator for LocalEvaluator {
                         *d |= t != 0;
                     }
                 }
-                let per_car = car_js(&env.metrics()?, &dead)?;
+                let per_car = car_episodes(&env.metrics()?, &dead)?;
                 // the mean of each individual's K cars, summed in car order as `episode_j` does
-                Ok(per_car.chunks(k).map(|c| c.iter().sum::<f64>() / k as f64).collect())
+                Ok(per_car.chunks(k).map(Episode::mean).collect())
             })
             .collect();
         let mut out = Vec::with_capacity(n);
@@ -501,8 +575,8 @@ impl Evaluator for SerialEvaluator {
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }
-    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<f64>> {
-        policies.iter_mut().map(|p| episode_j(self.env.as_mut(), p, seed)).collect()
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
+        policies.iter_mut().map(|p| episode(self.env.as_mut(), p, seed)).collect()
     }
 }
 
@@ -562,7 +636,7 @@ pub struct Checkpoint {
 }
 
 // 2: `LogRow::mean_j`.
-const CHECKPOINT_FORMAT: u32 = 2;
+const CHECKPOINT_FORMAT: u32 = 3;
 
 /// Writes `bytes` to `path` atomically: temporary file, fsync, rename, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -731,6 +805,8 @@ pub struct TrainResult {
     pub scores: Vec<Score>,
     /// Held-out J̄ of the saved policy.
     pub heldout_j: f64,
+    /// The GA champion's margin over the paper's Table 1 on the held-out roads (pp).
+    pub heldout_margin: f64,
     /// The ga-bp fit.
     pub fit: Option<FitReport>,
     /// Wall seconds of the whole run (across resumes).
@@ -783,8 +859,8 @@ fn run_ga(
         let g = ck.ga.generation;
         let genes = ck.ga.decoded();
         let mut pols: Vec<NetPolicy> = genes.iter().map(|x| p.arch.policy(od, x, req, &p.name)).collect();
-        let js = eval.evaluate(&mut pols, train_seed(spec.seed, g))?;
-        let fit: Vec<f64> = js.iter().map(|j| 1.0 / j).collect();
+        let eps = evaluate_with_fitness(eval.as_mut(), &mut pols, p, od, req, train_seed(spec.seed, g))?;
+        let (js, fit): (Vec<f64>, Vec<f64>) = eps.into_iter().unzip();
         let (mean, std) = stats(&fit);
         let best = argmax(&fit);
         ck.evaluations += pols.len() as u64;
@@ -804,15 +880,17 @@ fn run_ga(
             let fin: Vec<usize> = order.into_iter().take(p.finalists.max(1)).collect();
             let mut fp: Vec<NetPolicy> = fin.iter().map(|&i| p.arch.policy(od, &genes[i], req, &p.name)).collect();
             let rounds = (p.validation_roads / p.roads).max(1);
-            let mut vj = vec![0.0; fin.len()];
+            // mean fitness over the validation rounds (for 1/J̄: ranked by the mean J̄)
+            let mut vf = vec![0.0; fin.len()];
             for r in 0..rounds {
-                let js = eval.evaluate(&mut fp, validation_seed(spec.seed) + (r * p.roads) as u64)?;
-                for (a, b) in vj.iter_mut().zip(js) {
-                    *a += b / rounds as f64;
+                let seed = validation_seed(spec.seed) + (r * p.roads) as u64;
+                let eps = evaluate_with_fitness(eval.as_mut(), &mut fp, p, od, req, seed)?;
+                for (a, (j, f)) in vf.iter_mut().zip(eps) {
+                    *a += (if p.fitness == Fitness::InverseJ { -j } else { f }) / rounds as f64;
                 }
                 ck.evaluations += fin.len() as u64;
             }
-            let w = argmax(&vj.iter().map(|j| -j).collect::<Vec<_>>());
+            let w = argmax(&vf);
             ck.champion = Some(genes[fin[w]].clone());
             ck.ga.generation += 1;
         } else {
@@ -834,10 +912,44 @@ fn run_ga(
     Ok((ck, false))
 }
 
+/// `(J̄, fitness)` of each policy on the K roads from `seed`: fitness `1/J̄`, or for
+/// [`Fitness::Margin`] the margin against a zero (passive) network evaluated in the same batch.
+fn evaluate_with_fitness(
+    eval: &mut dyn Evaluator,
+    pols: &mut Vec<NetPolicy>,
+    p: &Preset,
+    od: usize,
+    req: Requirements,
+    seed: u64,
+) -> Result<Vec<(f64, f64)>> {
+    match p.fitness {
+        Fitness::InverseJ => Ok(eval.evaluate(pols, seed)?.into_iter().map(|e| (e.j, 1.0 / e.j)).collect()),
+        Fitness::Margin => {
+            let zeros = vec![0.0; p.arch.genes(od)];
+            pols.push(p.arch.policy(od, &zeros, req, "passive"));
+            let mut eps = eval.evaluate(pols, seed)?;
+            pols.pop();
+            let passive = eps.pop().context("the evaluator returned no passive episode")?;
+            Ok(eps.into_iter().map(|e| (e.j, e.margin(&passive))).collect())
+        }
+    }
+}
+
 /// Held-out J̄ of a policy on the run's held-out roads (`cars` cars, the config's duration).
 pub fn heldout(env: &EnvChoice, config: &Config, policy: &mut dyn Policy, cars: usize, seed: u64) -> Result<f64> {
+    Ok(heldout_episode(env, config, policy, cars, seed)?.j)
+}
+
+/// [`heldout`]'s whole [`Episode`].
+pub fn heldout_episode(
+    env: &EnvChoice,
+    config: &Config,
+    policy: &mut dyn Policy,
+    cars: usize,
+    seed: u64,
+) -> Result<Episode> {
     let mut e = env.make(config, cars)?;
-    episode_j(e.as_mut(), policy, heldout_seed(seed))
+    episode(e.as_mut(), policy, heldout_seed(seed))
 }
 
 /// The LQR of the linearised model as a linear-gain policy on the `full` observation
@@ -927,6 +1039,7 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
             log: ck.log.clone(),
             scores: vec![],
             heldout_j: f64::NAN,
+            heldout_margin: f64::NAN,
             fit: None,
             wall_s: wall(&ck),
             evaluations: ck.evaluations,
@@ -940,8 +1053,8 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
     obs.note("evaluating on held-out roads");
     // the three held-out runs are independent (each a batch of `heldout_cars` cars, one tile
     // wide at the default 64): in-process side by side; remote sessions one after the other
-    let run_champ = |c: &mut NetPolicy| heldout(&spec.env, &ecfg, c, p.heldout_cars, spec.seed);
-    let run_passive = || heldout(&spec.env, &ecfg, &mut Passive, p.heldout_cars, spec.seed);
+    let run_champ = |c: &mut NetPolicy| heldout_episode(&spec.env, &ecfg, c, p.heldout_cars, spec.seed);
+    let run_passive = || heldout_episode(&spec.env, &ecfg, &mut Passive, p.heldout_cars, spec.seed);
     let run_lqr = || lqr_score(&spec.env, &config, p.heldout_cars, spec.seed);
     let run_preview = || preview_lqr_score(&spec.env, &config, p.heldout_cars, spec.seed);
     let ((champ_j, passive_j), (lqr_j, preview_j)) = if spec.env == EnvChoice::Local {
@@ -949,7 +1062,9 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
     } else {
         ((run_champ(&mut champ), run_passive()), (run_lqr(), run_preview()))
     };
-    let (champ_j, passive_j) = (champ_j?, passive_j?);
+    let (champ_ep, passive_ep) = (champ_j?, passive_j?);
+    let (champ_j, passive_j) = (champ_ep.j, passive_ep.j);
+    let heldout_margin = champ_ep.margin(&passive_ep);
     let mut scores = vec![
         Score { name: "passive".into(), observation: "-".into(), j: Some(passive_j) },
         Score { name: "LQR".into(), observation: "full".into(), j: lqr_j },
@@ -997,6 +1112,7 @@ pub fn train(opts: &TrainOptions, obs: &mut dyn Observer) -> Result<TrainResult>
         log: ck.log.clone(),
         scores,
         heldout_j: saved_j,
+        heldout_margin,
         fit,
         wall_s,
         evaluations: ck.evaluations,

@@ -144,3 +144,24 @@ fn ga_bp_pipeline_fits_and_reports() {
     let pol = halfcar_trainer::policy_file::load(&dir.join("policy.bin")).unwrap();
     assert_eq!(pol.requirements().observation, Some(ObservationPreset::Paper));
 }
+
+#[test]
+fn margin_fitness_scores_the_paper_targets_against_passive_on_the_same_roads() {
+    // The first individual of a run is the zero network, which is exactly the passive car: its
+    // six improvements are exactly 0, so its margin is min(0 − target) = −45.5 (the paper's
+    // passenger acceleration). Nothing in generation 0 can score below it and be the best.
+    let mut p = small_neuro(3);
+    p.fitness = train::Fitness::Margin;
+    let o = opts(p, Pipeline::Neuro, 4, tmp("margin"));
+    let res = train::train(&o, &mut Silent).unwrap();
+    let worst_target = halfcar_trainer::table1::paper_targets().iter().cloned().fold(0.0, f64::max);
+    assert_eq!(worst_target, 45.5);
+    assert!(res.log[0].best_fitness >= -45.5, "{}", res.log[0].best_fitness);
+    for r in &res.log {
+        // the log's fitness is the margin (pp), not 1/J̄
+        assert!(r.best_fitness <= 100.0 && (r.best_fitness - 1.0 / r.best_j).abs() > 1e-9, "{r:?}");
+        assert!(r.mean_fitness <= r.best_fitness);
+    }
+    assert!(res.heldout_margin.is_finite());
+    let _ = std::fs::remove_dir_all(&o.out);
+}

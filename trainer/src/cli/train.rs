@@ -3,7 +3,7 @@
 
 use crate::ga::Encoding;
 use crate::gdx::GdxConfig;
-use crate::train::{self, EnvChoice, LogRow, Observer, Pipeline, Preset, RunSpec, TrainOptions, TrainResult};
+use crate::train::{self, EnvChoice, Fitness, LogRow, Observer, Pipeline, Preset, RunSpec, TrainOptions, TrainResult};
 use anyhow::{Context, Result};
 use halfcar_env::Config;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -59,6 +59,10 @@ pub struct TrainArgs {
     /// Training episode length in seconds (overrides the preset).
     #[arg(long)]
     train_duration: Option<f64>,
+    /// What the GA maximises: `inverse-j` (1/J̄, the paper) or `margin` (the worst of the paper's
+    /// six Table 1 improvements beaten, in percentage points; see `halfcar_trainer::table1`).
+    #[arg(long, value_enum)]
+    fitness: Option<Fitness>,
     /// Binary coding: bits per weight (paper preset).
     #[arg(long)]
     bits: Option<u32>,
@@ -155,6 +159,9 @@ fn preset_for(args: &TrainArgs) -> Result<Preset> {
     if let Some(d) = args.train_duration {
         p.train_duration = d;
     }
+    if let Some(f) = args.fitness {
+        p.fitness = f;
+    }
     if let Encoding::Binary { bits, lo, hi } = &mut p.ga.encoding {
         if let Some(b) = args.bits {
             *bits = b;
@@ -223,6 +230,12 @@ pub fn summary(res: &TrainResult, out: &std::path::Path) -> String {
         s += &format!(
             "  the body acceleration alone explains {:.0} % (worst axle) of the gain's force variance\n",
             100.0 * r2.max(0.0)
+        );
+    }
+    if res.heldout_margin.is_finite() {
+        s += &format!(
+            "margin over the paper's Table 1 on the held-out roads (worst improvement − paper's): {:+.1} pp\n",
+            res.heldout_margin
         );
     }
     s += &format!(

@@ -13,8 +13,10 @@ use std::path::PathBuf;
 /// Arguments of `halfcar-train evaluate`.
 #[derive(clap::Args, Debug)]
 pub struct EvaluateArgs {
-    /// The policy: passive | skyhook | groundhook | hybrid | lqr | clipped-lqr (each optionally
-    /// NAME@active|@semi_active[:c=GAIN][:alpha=A]) or a trained policy file.
+    /// The policy: passive | skyhook | groundhook | hybrid | lqr | clipped-lqr | preview-lqr
+    /// (each optionally NAME@active|@semi_active[:c=GAIN][:alpha=A], the LQRs with design weights
+    /// `:body=W:pitch=W:passenger=W:travel=W:tyre=W`, per axle `front_travel=` … for preview-lqr)
+    /// or a trained policy file.
     #[arg(long)]
     pub policy: String,
     /// TOML config file (MODEL.md defaults when absent).

@@ -592,6 +592,31 @@ fn score(dir: &Path, name: &str) -> Option<f64> {
     v["scores"].as_array()?.iter().find(|s| s["name"] == name)?["j"].as_f64()
 }
 
+/// The run's held-out comparison from `policy.json` (passive, LQR, on delayed roads the preview
+/// LQR, the evolved policy) as a Markdown table, when the file has one.
+fn scores_table(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("policy.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let scores = v["scores"].as_array().filter(|a| !a.is_empty())?;
+    let passive = scores.first().and_then(|s| s["j"].as_f64());
+    let mut t = String::from(
+        "Held-out comparison of the run (its own held-out roads, from `policy.json`):\n\n\
+         | controller | observation | J̄ | vs passive |\n|---|---|---:|---:|\n",
+    );
+    for sc in scores {
+        let name = sc["name"].as_str().unwrap_or("?");
+        let obs = sc["observation"].as_str().unwrap_or("");
+        let (j, rel) = match (sc["j"].as_f64(), passive) {
+            (Some(j), Some(p)) => (format!("{j:.4}"), format!("{:+.1} %", 100.0 * (j / p - 1.0))),
+            (Some(j), None) => (format!("{j:.4}"), String::new()),
+            _ => ("not available".into(), String::new()),
+        };
+        let _ = writeln!(t, "| {name} | {obs} | {j} | {rel} |");
+    }
+    t.push('\n');
+    Some(t)
+}
+
 /// `convergence.png/svg` from `log.csv`, with the passive, LQR and (delayed roads) preview-LQR
 /// levels from `policy.json`.
 fn convergence(dir: &Path, out: &Path, files: &mut Vec<PathBuf>) -> Result<(String, String, String)> {
@@ -746,6 +771,9 @@ fn report_markdown(
             writeln!(s, "## Training\n\nFrom `{}`.\n", run_dir.map(|d| d.display().to_string()).unwrap_or_default());
         for (stem, title, caption) in training {
             let _ = writeln!(s, "![{title}]({stem}.png)\n\n{caption}\n");
+        }
+        if let Some(table) = run_dir.and_then(scores_table) {
+            s.push_str(&table);
         }
     }
     s.push_str(

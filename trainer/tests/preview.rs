@@ -97,3 +97,38 @@ fn preview_lqr_beats_the_lqr_on_the_same_road_and_says_what_it_needs() {
     assert!(err(&sub).contains("sim.substeps"), "{}", err(&sub));
     assert!(by_name("skyhook:body=1", &c).err().unwrap().to_string().contains("design weight"));
 }
+
+#[test]
+fn tune_preview_writes_its_files_and_the_spec_it_prints_evaluates() {
+    // a short search (exact, no noise), then the check by simulation; the JSON's simulated
+    // improvements must be what `evaluate` gives for the same spec on the same held-out roads
+    let dir = std::env::temp_dir().join(format!("halfcar-tune-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let set = ["road.rear=delayed", "road.preview=0.05", "sim.dt=0.002", "damper.model=linear", "sim.duration=3"];
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_halfcar-train"));
+    cmd.args(["tune-preview", "--generations", "2", "--population", "6", "--cars", "8", "--quiet", "--out"]).arg(&dir);
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("search.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(csv.starts_with("generation,best_margin,mean_margin,body,pitch,passenger,front_travel"));
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("tune.json")).unwrap()).unwrap();
+    let spec = j["policy"].as_str().unwrap().to_string();
+    assert!(spec.starts_with("preview-lqr:body="), "{spec}");
+    let md = std::fs::read_to_string(dir.join("table1.md")).unwrap();
+    assert!(md.contains("| front_tyre_load_rms | 25.8 |") && md.contains("**margin**"), "{md}");
+    let mut c = Config::from_toml_with_overrides("", &set.map(String::from)).unwrap();
+    c.control.mode = ControlMode::Active;
+    let seed = j["heldout_seed"].as_u64().unwrap();
+    let e = halfcar_trainer::eval::evaluate("local", &c, &spec, 8, seed).unwrap();
+    let keys = ["body_acc_rms", "pitch_acc_rms", "passenger_acc_rms", "front_travel_rms", "front_tyre_load_rms", "rear_tyre_load_rms"];
+    for (i, k) in keys.iter().enumerate() {
+        let want = e.improvement_pct[*k];
+        let got = j["simulated_improvement_pct"][i].as_f64().unwrap();
+        assert!((got - want).abs() < 1e-9, "{k}: {got} vs evaluate {want}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

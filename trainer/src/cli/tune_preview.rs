@@ -62,13 +62,10 @@ pub fn run(args: TunePreviewArgs) -> anyhow::Result<()> {
         pb.inc(1);
     })?;
     pb.finish_and_clear();
-    let mut csv = String::from("generation,best_margin,mean_margin,body,pitch,passenger,travel,tyre\n");
+    let mut csv = format!("generation,best_margin,mean_margin,{}\n", crate::baselines::WEIGHT_KEYS.join(","));
     for row in &r.log {
-        let w = row.best_weights;
-        csv += &format!(
-            "{},{},{},{},{},{},{},{}\n",
-            row.generation, row.best_margin, row.mean_margin, w[0], w[1], w[2], w[3], w[4]
-        );
+        let w: Vec<String> = row.best_weights.iter().map(|w| w.to_string()).collect();
+        csv += &format!("{},{},{},{}\n", row.generation, row.best_margin, row.mean_margin, w.join(","));
     }
     write_atomic(&args.out.join("search.csv"), csv.as_bytes())?;
     // the winner in simulation, on roads the search never saw (it saw none: it is exact)

@@ -346,9 +346,7 @@ fn road_taps(config: &Config) -> Vec<Tap> {
             .chain((0..k).map(|i| Tap::at(lead as f64 + d * (k - i) as f64 / k as f64)))
             .collect(),
         // the last sample only feeds the rear wheel's interpolation
-        ObservationPreset::PreviewState => {
-            (0..history_len(delay, lead)).map(|j| Tap { lag: j, frac: 0.0 }).collect()
-        }
+        ObservationPreset::PreviewState => (0..history_len(delay, lead)).map(|j| Tap { lag: j, frac: 0.0 }).collect(),
         _ => vec![],
     }
 }

@@ -721,8 +721,8 @@ impl Config {
                 allowed: "an integer in [1, 64]".into(),
             });
         }
-        let needs_track = r.preview > 0.0
-            || matches!(self.observation, ObservationPreset::Preview | ObservationPreset::PreviewState);
+        let needs_track =
+            r.preview > 0.0 || matches!(self.observation, ObservationPreset::Preview | ObservationPreset::PreviewState);
         if needs_track && r.rear != RearRoad::Delayed {
             let key = if r.preview > 0.0 { "road.preview" } else { "observation" };
             let value = if r.preview > 0.0 { r.preview.to_string() } else { format!("{:?}", self.observation) };

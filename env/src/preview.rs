@@ -96,12 +96,7 @@ pub fn discretise(ss: &StateSpace, h: f64) -> Discretised {
     let e = (m * h).exp();
     let block = |c: usize| e.view((0, c), (NM, 2)).into_owned();
     let (gq, gd) = (block(12), block(14));
-    Discretised {
-        phi: e.view((0, 0), (NM, NM)).into_owned(),
-        gu: block(10),
-        g0: &gq - &gd / h,
-        g1: gd / h,
-    }
+    Discretised { phi: e.view((0, 0), (NM, NM)).into_owned(), gu: block(10), g0: &gq - &gd / h, g1: gd / h }
 }
 
 /// How the road enters: its own dynamics `r⁺ = A_r r + G_r ξ` and the wheels' roads
@@ -263,7 +258,9 @@ impl DiscretePlant {
         let acl = &self.a - &self.b * k;
         let spectral_radius = acl.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
         if !(spectral_radius < 1.0) {
-            return Err(PreviewError::Config(format!("the closed loop is unstable (spectral radius {spectral_radius})")));
+            return Err(PreviewError::Config(format!(
+                "the closed loop is unstable (spectral radius {spectral_radius})"
+            )));
         }
         let sigma = dlyap(&acl, &(&self.g * self.g.transpose()))?;
         let cyk = &self.cy - &self.dy * k;
@@ -368,10 +365,8 @@ pub fn dare(
         if change < 1e-14 {
             let p = hk;
             let s = r + b.transpose() * &p * b;
-            let k = s
-                .try_inverse()
-                .ok_or(PreviewError::Singular("R + BᵀPB"))?
-                * (b.transpose() * &p * a + n.transpose());
+            let k =
+                s.try_inverse().ok_or(PreviewError::Singular("R + BᵀPB"))? * (b.transpose() * &p * a + n.transpose());
             let res = dare_residual(a, b, q, r, n, &p);
             let relative_residual = res.amax() / p.amax().max(f64::MIN_POSITIVE);
             return Ok(DareSolution { p, k, iterations: it, relative_residual });
@@ -539,12 +534,28 @@ mod tests {
             assert!(err <= 1e-9 * want.amax().max(1e-12), "{what}: {err:e} of {:e}", want.amax());
         };
         for i in 0..NM {
-            close(integrate(unit(NM, i), z(2), z(2), z(2)), DMatrix::from_column_slice(NM, 1, d.phi.column(i).as_slice()), "Φ");
+            close(
+                integrate(unit(NM, i), z(2), z(2), z(2)),
+                DMatrix::from_column_slice(NM, 1, d.phi.column(i).as_slice()),
+                "Φ",
+            );
         }
         for j in 0..2 {
-            close(integrate(z(NM), unit(2, j), z(2), z(2)), DMatrix::from_column_slice(NM, 1, d.gu.column(j).as_slice()), "Γ_u");
-            close(integrate(z(NM), z(2), unit(2, j), z(2)), DMatrix::from_column_slice(NM, 1, d.g0.column(j).as_slice()), "Γ₀");
-            close(integrate(z(NM), z(2), z(2), unit(2, j)), DMatrix::from_column_slice(NM, 1, d.g1.column(j).as_slice()), "Γ₁");
+            close(
+                integrate(z(NM), unit(2, j), z(2), z(2)),
+                DMatrix::from_column_slice(NM, 1, d.gu.column(j).as_slice()),
+                "Γ_u",
+            );
+            close(
+                integrate(z(NM), z(2), unit(2, j), z(2)),
+                DMatrix::from_column_slice(NM, 1, d.g0.column(j).as_slice()),
+                "Γ₀",
+            );
+            close(
+                integrate(z(NM), z(2), z(2), unit(2, j)),
+                DMatrix::from_column_slice(NM, 1, d.g1.column(j).as_slice()),
+                "Γ₁",
+            );
         }
     }
 

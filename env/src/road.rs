@@ -77,7 +77,8 @@ impl Road {
     /// The front road `steps` physics steps ahead of the front wheel (0 ..= the look-ahead);
     /// `None` beyond the horizon or on an independent road.
     pub fn ahead(&self, steps: usize) -> Option<f64> {
-        (self.rear == RearRoad::Delayed && steps <= self.lead).then(|| self.hist[self.hist.len() - 1 - self.lead + steps])
+        (self.rear == RearRoad::Delayed && steps <= self.lead)
+            .then(|| self.hist[self.hist.len() - 1 - self.lead + steps])
     }
     /// Advances one step and returns the new `(q_f, q_r)`.
     pub fn advance(&mut self) -> (f64, f64) {

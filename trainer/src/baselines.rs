@@ -54,8 +54,8 @@
 use crate::policy::{Policy, Requirements};
 use halfcar_env::damper::SemiActiveMap;
 use halfcar_env::lqr::{LqrDesign, LqrError};
-use halfcar_env::preview::{PreviewError, PreviewLqr};
 use halfcar_env::params::{Config, ControlMode, ObservationPreset};
+use halfcar_env::preview::{PreviewError, PreviewLqr};
 use halfcar_protocol::EnvSpec;
 use std::path::Path;
 
@@ -80,7 +80,8 @@ pub const HYBRID_ACTIVE: (f64, f64) = (0.75, 1500.0);
 pub const HYBRID_SEMI: (f64, f64) = (0.75, 4000.0);
 
 /// The names [`by_name`] knows (anything else is taken as a trained policy file).
-pub const BASELINE_NAMES: [&str; 7] = ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr", "preview-lqr"];
+pub const BASELINE_NAMES: [&str; 7] =
+    ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr", "preview-lqr"];
 
 /// Keys of a spec that set the LQRs' design weight of one cost channel (MODEL.md §6's ρ, the
 /// travel and tyre channels per axle), in [`halfcar_env::linear::OUTPUT_NAMES`] order; `travel`

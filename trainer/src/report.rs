@@ -265,7 +265,8 @@ pub fn table_markdown(rows: &[TableRow], policy: &str, baseline: &str) -> String
     for (i, r) in rows.iter().enumerate() {
         if i == PAPER_TABLE_ROWS {
             let m = crate::table1::margin(&ours, &paper);
-            let verdict = if m > 0.0 { "every one of the paper's six improvements beaten" } else { "not all six beaten" };
+            let verdict =
+                if m > 0.0 { "every one of the paper's six improvements beaten" } else { "not all six beaten" };
             let _ = writeln!(s, "| **margin** (worst improvement − paper's) | pp | | | **{m:+.1}** | {verdict} |");
             s.push_str("| *beyond the paper's table* | | | | | |\n");
         }
@@ -276,7 +277,8 @@ pub fn table_markdown(rows: &[TableRow], policy: &str, baseline: &str) -> String
         } else {
             String::new()
         };
-        let _ = writeln!(s, "| {} | {} | {} | {} | {} | {} |", r.label, r.unit, val(&r.before), val(&r.after), imp, theirs);
+        let _ =
+            writeln!(s, "| {} | {} | {} | {} | {} | {} |", r.label, r.unit, val(&r.before), val(&r.after), imp, theirs);
     }
     s
 }

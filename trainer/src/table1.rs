@@ -51,7 +51,14 @@ pub fn margin(improvement: &[f64; 6], target: &[f64; 6]) -> f64 {
 
 /// The six Table 1 RMS values of a summary.
 pub fn table1_rms(s: &Summary) -> [f64; 6] {
-    [s.body_acc_rms, s.pitch_acc_rms, s.passenger_acc_rms, s.front_travel_rms, s.front_tyre_load_rms, s.rear_tyre_load_rms]
+    [
+        s.body_acc_rms,
+        s.pitch_acc_rms,
+        s.passenger_acc_rms,
+        s.front_travel_rms,
+        s.front_tyre_load_rms,
+        s.rear_tyre_load_rms,
+    ]
 }
 
 /// Output indices of [`halfcar_env::linear::OUTPUT_NAMES`] for the six Table 1 metrics.
@@ -68,7 +75,10 @@ pub fn exact_improvements(config: &Config, weights: &[f64; 7]) -> Result<[f64; 6
     Ok(improvements(&OUTPUTS.map(|i| ctrl.rms(i)), &OUTPUTS.map(|i| passive.rms(i))))
 }
 
-fn passive_statistics(plant: &DiscretePlant, mult: &[f64; 7]) -> Result<halfcar_env::preview::Statistics, PreviewError> {
+fn passive_statistics(
+    plant: &DiscretePlant,
+    mult: &[f64; 7],
+) -> Result<halfcar_env::preview::Statistics, PreviewError> {
     plant.evaluate(&DMatrix::zeros(2, plant.nz()), mult)
 }
 

@@ -124,7 +124,14 @@ fn tune_preview_writes_its_files_and_the_spec_it_prints_evaluates() {
     c.control.mode = ControlMode::Active;
     let seed = j["heldout_seed"].as_u64().unwrap();
     let e = halfcar_trainer::eval::evaluate("local", &c, &spec, 8, seed).unwrap();
-    let keys = ["body_acc_rms", "pitch_acc_rms", "passenger_acc_rms", "front_travel_rms", "front_tyre_load_rms", "rear_tyre_load_rms"];
+    let keys = [
+        "body_acc_rms",
+        "pitch_acc_rms",
+        "passenger_acc_rms",
+        "front_travel_rms",
+        "front_tyre_load_rms",
+        "rear_tyre_load_rms",
+    ];
     for (i, k) in keys.iter().enumerate() {
         let want = e.improvement_pct[*k];
         let got = j["simulated_improvement_pct"][i].as_f64().unwrap();

@@ -762,8 +762,12 @@ impl VecEnv for BatchEnv {
         &self.spec
     }
 
+    /// Car `i` drives stream `seed + i`, or `seed + (i mod road.streams)` when that is set.
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
-        self.reset_streams(seed, &|car| car as u64, obs)
+        match self.config.road.streams {
+            0 => self.reset_streams(seed, &|car| car as u64, obs),
+            k => self.reset_streams(seed, &|car| car as u64 % k, obs),
+        }
     }
 
     fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {

@@ -244,6 +244,16 @@ pub struct RoadParams {
     /// K, the road samples per group of the `preview` observation (1 to 64): K over the
     /// look-ahead and K over the wheelbase.
     pub preview_samples: u32,
+    /// Distinct random roads in a batch: car `i` of a batch reset with seed `s` drives stream
+    /// `s + (i mod streams)`, so a batch of `P·K` cars holds P controllers on the same K roads
+    /// (common random numbers, as the GA evaluates a generation). 0 (default): every car its own
+    /// stream `s + i`. Not written to the config JSON when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub streams: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 impl Default for RoadParams {
@@ -257,6 +267,7 @@ impl Default for RoadParams {
             n00: 0.011,
             preview: 0.0,
             preview_samples: 8,
+            streams: 0,
         }
     }
 }

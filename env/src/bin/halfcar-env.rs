@@ -7,6 +7,7 @@
 //! * `rollout`: the in-process env on the actions of a file, every output written raw (the
 //!   fixture of the clients' bit-for-bit tests).
 //! * `bench-ipc`: lockstep round trip and throughput over shared memory versus in-process.
+//! * `config`: the effective config as JSON.
 //! * `soak`: many sessions through one server for a long time, with sessions opened and closed
 //!   meanwhile; checks memory and that no step is lost.
 
@@ -121,6 +122,13 @@ enum Cmd {
     /// Soak and load: concurrent sessions stepping through one server while others open and close
     /// in a loop; prints throughput, p99 latency and the server's memory (spawns its own server).
     Soak(soak::SoakArgs),
+    /// Print the effective config (defaults, then the file, then each --set) as one JSON object,
+    /// after validation: what a session opened with these arguments runs (the Python client's
+    /// Ray driver reads it).
+    Config {
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
 }
 
 /// Where `simulate` runs its cars.
@@ -157,6 +165,7 @@ fn parse_action(s: &str) -> Result<[f32; 2]> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
+        Cmd::Config { config } => println!("{}", config.load()?.to_json()),
         Cmd::Simulate { config, cars, seed, action, json, env, timeout } => {
             let target = parse_env_target(&env)?;
             let mut cfg = config.load()?;

@@ -48,20 +48,36 @@ def unique_name(prefix: str = "pyenv") -> str:
     return f"{prefix}-{os.getpid()}-{next(_counter)}-{secrets.token_hex(3)}"
 
 
-def _candidates() -> list[Path]:
-    """``target/{release,debug}/halfcar-env`` of the workspace holding this package (an editable
+def _candidates(name: str = "halfcar-env") -> list[Path]:
+    """``target/{release,debug}/NAME`` of the workspace holding this package (an editable
     install) or the current directory."""
     out: list[Path] = []
     if os.environ.get("CARGO_TARGET_DIR"):
         t = Path(os.environ["CARGO_TARGET_DIR"])
-        out += [t / "release" / "halfcar-env", t / "debug" / "halfcar-env"]
+        out += [t / "release" / name, t / "debug" / name]
     for start in (Path(__file__).resolve(), Path.cwd().resolve() / "x"):
         for parent in start.parents:
             if (parent / "Cargo.toml").is_file() and (parent / "env").is_dir():
                 target = parent / "target"
-                out += [target / "release" / "halfcar-env", target / "debug" / "halfcar-env"]
+                out += [target / "release" / name, target / "debug" / name]
                 break
     return out
+
+
+def find_train_binary() -> str | None:
+    """``$HALFCAR_TRAIN_BIN``, ``halfcar-train`` on ``PATH`` or in the workspace's target dir,
+    else ``None`` (the Ray driver then skips what only the Rust trainer computes: the LQR
+    baselines and the report)."""
+    env = os.environ.get("HALFCAR_TRAIN_BIN")
+    if env:
+        if os.path.isfile(env) and os.access(env, os.X_OK):
+            return env
+        raise BinaryNotFoundError(f"HALFCAR_TRAIN_BIN={env!r} is not an executable file")
+    on_path = shutil.which("halfcar-train")
+    if on_path:
+        return on_path
+    found = [p for p in _candidates("halfcar-train") if p.is_file() and os.access(p, os.X_OK)]
+    return str(max(found, key=lambda p: p.stat().st_mtime)) if found else None
 
 
 def find_binary() -> str:
@@ -170,6 +186,7 @@ class EmbeddedServer:
         name: str | None = None,
         startup_timeout: float = 10.0,
         extra_args: tuple[str, ...] = (),
+        max_sessions: int = 2,
     ) -> None:
         self.binary = binary or find_binary()
         self.name = name or unique_name()
@@ -179,7 +196,7 @@ class EmbeddedServer:
             "--name",
             self.name,
             "--max-sessions",
-            "2",
+            str(int(max_sessions)),
             "--max-cars",
             str(max(int(num_envs), 1)),
             *extra_args,

@@ -1,0 +1,124 @@
+"""Population evaluation on Ray actors (``pip install 'halfcar-gym[ray]'``).
+
+Each actor is a :class:`halfcar_gym.neuro.Worker`: a private ``halfcar-env serve`` process on
+its node and one :class:`~halfcar_gym.HalfCarVectorEnv` session per batch size on it. A
+generation is cut into contiguous chunks of individuals, one per actor; every chunk is a batch of
+``individuals × K`` cars with ``road.streams = K``, so every individual drives the same K roads
+(common random numbers) wherever it runs. A car's trajectory does not depend on its batch, and
+the network forward pass (:mod:`halfcar_gym.policy`) is per car, so an individual's J̄ is the
+same on one actor, on many, or in one process (:class:`halfcar_gym.neuro.LocalBackend`), to the
+bit.
+
+Failures: actors are created with ``max_restarts`` and ``max_task_retries``, so an actor process
+killed mid-generation is restarted by Ray and its chunk re-run (an episode starts from a reset,
+so the result is the same). An actor whose ``halfcar-env`` server died starts a new one and re-runs
+the chunk itself. Every wait of the driver has a deadline (``timeout``) and says what it waited
+for. Actors are stateless between calls (each call carries the config, the network and the
+genes), so a restarted actor needs no re-configuration.
+
+    import ray
+    from halfcar_gym.distributed import RayBackend
+    ray.init(address="auto")
+    backend = RayBackend(actors=8)
+    js = backend.evaluate(train_config, Arch("joint", (16,)), 8, genes, seed)
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import HalfCarError, HalfCarTimeoutError
+from .neuro import Worker
+from .policy import Arch
+
+try:
+    import ray
+    import ray.exceptions
+except ImportError as e:  # pragma: no cover - exercised without the extra
+    raise ImportError("halfcar_gym.distributed needs Ray: pip install 'halfcar-gym[ray]'") from e
+
+
+class RayBackend:
+    """Evaluation on ``actors`` Ray actors (see the module docs).
+
+    Args:
+        actors: number of actors (default: the cluster's CPUs).
+        binary: path of ``halfcar-env`` on the worker nodes (default: each node's own search:
+            ``HALFCAR_ENV_BIN``, ``PATH``, the workspace's ``target/``).
+        timeout: seconds one call (a generation, a held-out episode) may take before the driver
+            gives up with :class:`~halfcar_gym.errors.HalfCarTimeoutError` naming it.
+        max_restarts: how often Ray restarts a dead actor and retries its task.
+        num_cpus: CPUs reserved per actor (one env server and one Python process each).
+    """
+
+    def __init__(
+        self,
+        actors: int | None = None,
+        *,
+        binary: str | None = None,
+        timeout: float = 600.0,
+        max_restarts: int = 3,
+        num_cpus: float = 1.0,
+    ) -> None:
+        if not ray.is_initialized():
+            raise HalfCarError("RayBackend needs ray.init(...) first (or run python -m halfcar_gym.train_ray --address ...)")
+        n = actors if actors is not None else max(int(ray.cluster_resources().get("CPU", 1) // num_cpus), 1)
+        if n < 1:
+            raise ValueError(f"actors = {n} is out of range: at least 1")
+        self.timeout = timeout
+        cls = ray.remote(num_cpus=num_cpus, max_restarts=max_restarts, max_task_retries=max_restarts)(Worker)
+        self.actors = [cls.remote(binary) for _ in range(n)]
+        #: per :meth:`evaluate`: (wall seconds of the call, slowest actor's own seconds, cars)
+        self.timings: list[tuple[float, float, int]] = []
+
+    def _get(self, refs: list[Any], what: str) -> list[Any]:
+        try:
+            return ray.get(refs, timeout=self.timeout)
+        except ray.exceptions.GetTimeoutError:
+            for r in refs:
+                ray.cancel(r, force=True)
+            raise HalfCarTimeoutError(f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)") from None
+        except ray.exceptions.RayTaskError as e:
+            cause = getattr(e, "cause", None) or e
+            raise HalfCarError(f"an actor failed on {what}: {cause}") from cause
+        except ray.exceptions.RayActorError as e:
+            raise HalfCarError(f"an actor died on {what} and could not be restarted: {e}") from e
+
+    def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:
+        return self._get([self.actors[0].config.remote(config_file, list(sets))], "halfcar-env config")[0]
+
+    def spec(self, config: dict[str, Any]) -> dict[str, Any]:
+        return self._get([self.actors[0].spec.remote(config)], "opening an env")[0]
+
+    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> list[float]:
+        t0 = time.perf_counter()
+        genes = np.asarray(genes, dtype=np.float64)
+        chunks = [c for c in np.array_split(np.arange(len(genes)), len(self.actors)) if len(c)]
+        refs = [a.evaluate.remote(config, arch, roads, genes[c], int(seed)) for a, c in zip(self.actors, chunks)]
+        parts = self._get(refs, f"a generation of {len(genes)} individuals (roads from seed {seed})")
+        self.timings.append((time.perf_counter() - t0, max(s for _, s in parts), len(genes) * roads))
+        return [j for js, _ in parts for j in js]
+
+    def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]:
+        ref = self.actors[0].heldout.remote(config, arch, np.asarray(genes, dtype=np.float64), cars, int(seed))
+        return self._get([ref], f"the held-out episode ({cars} cars)")[0]
+
+    def pids(self) -> list[int]:
+        """Process ids of the actors."""
+        return self._get([a.pid.remote() for a in self.actors], "the actors' pids")
+
+    def server_pids(self) -> list[list[int]]:
+        """Per actor, the process ids of its ``halfcar-env serve`` children."""
+        return self._get([a.server_pids.remote() for a in self.actors], "the servers' pids")
+
+    def close(self) -> None:
+        try:
+            ray.get([a.close.remote() for a in self.actors], timeout=30)
+        except Exception:  # noqa: BLE001 - best effort: the actors may be gone
+            pass
+        for a in self.actors:
+            ray.kill(a)
+        self.actors = []

@@ -1,0 +1,686 @@
+"""Neuroevolution as ``halfcar-train train`` does it, in Python: the same genetic algorithm (its
+xoshiro256++ generator, selection, crossover, mutation and elitism), the same road seeds, the
+same presets and the same fitness, so that a run here and a Rust run with the same seed produce
+the same ``log.csv`` and the same champion (``trainer/src/ga.rs``, ``trainer/src/train.rs``).
+
+Evaluation goes through a :class:`Backend`: :class:`LocalBackend` steps sessions of one
+``halfcar-env serve`` from this process; :class:`halfcar_gym.distributed.RayBackend` spreads
+the individuals over Ray actors. Each individual's J̄ depends only on its genes and the
+roads (a car's trajectory does not depend on its batch), so both give the same numbers.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from .policy import Arch, Population
+
+M64 = (1 << 64) - 1
+GAMMA = 0x9E3779B97F4A7C15
+#: J of a car that diverged during a fitness episode (``train::DIVERGED_J``).
+DIVERGED_J = 100.0
+
+
+def mix64(z: int) -> int:
+    """SplitMix64's finaliser (``halfcar_env::rng::mix64``)."""
+    z &= M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    return z ^ (z >> 31)
+
+
+def train_seed(seed: int, g: int) -> int:
+    """First road of generation ``g``'s training episodes."""
+    return mix64(seed ^ mix64(g + 1)) >> 3
+
+
+def validation_seed(seed: int) -> int:
+    """First validation road of the run, in ``[2^61, 2^62)``."""
+    return (1 << 61) + (mix64(seed ^ 0x0076_616C_6964) >> 4)
+
+
+def heldout_seed(seed: int) -> int:
+    """First held-out road of the run, in ``[2^63, 2^63 + 2^60)``."""
+    return (1 << 63) + (mix64(seed ^ 0x0068_656C_646F) >> 4)
+
+
+def _round_half_away(x: float) -> int:
+    """Rust's ``f64::round`` (half away from zero); Python's ``round`` rounds half to even."""
+    f = math.floor(abs(x))
+    r = f + 1 if abs(x) - f >= 0.5 else f
+    return int(math.copysign(r, x))
+
+
+class Rng:
+    """xoshiro256++ seeded by SplitMix64, the GA's generator (``ga::Rng``): same seed, same draws."""
+
+    def __init__(self, seed: int = 0, state: Sequence[int] | None = None) -> None:
+        if state is not None:
+            self.s = [int(v) & M64 for v in state]
+            return
+        z = seed & M64
+        self.s = []
+        for _ in range(4):
+            z = (z + GAMMA) & M64
+            self.s.append(mix64(z))
+
+    def next_u64(self) -> int:
+        s = self.s
+        x = (s[0] + s[3]) & M64
+        result = ((((x << 23) | (x >> 41)) & M64) + s[0]) & M64
+        t = (s[1] << 17) & M64
+        s[2] ^= s[0]
+        s[3] ^= s[1]
+        s[1] ^= s[2]
+        s[0] ^= s[3]
+        s[2] ^= t
+        s[3] = ((s[3] << 45) | (s[3] >> 19)) & M64
+        return result
+
+    def uniform(self) -> float:
+        """Uniform in [0, 1) with 53 bits."""
+        return (self.next_u64() >> 11) * (1.0 / 9_007_199_254_740_992.0)
+
+    def below(self, n: int) -> int:
+        """Uniform integer in ``0..n`` (Lemire's multiply)."""
+        return (self.next_u64() * n) >> 64
+
+    def chance(self, p: float) -> bool:
+        return self.uniform() < p
+
+    def normal(self) -> float:
+        """Standard normal (Box-Muller, one of the pair)."""
+        u1 = 1.0 - self.uniform()
+        u2 = self.uniform()
+        return math.sqrt(-2.0 * math.log(u1)) * math.cos(math.tau * u2)
+
+
+# ------------------------------------------------------------------------------------ the GA
+
+
+@dataclass
+class GaConfig:
+    """GA settings (``ga::GaConfig``). ``encoding``: ``("real", init)`` or
+    ``("binary", bits, lo, hi)``; ``selection``: ``("tournament", size)`` or ``("roulette",)``."""
+
+    population: int = 64
+    generations: int = 400
+    encoding: tuple = ("real", 0.3)
+    selection: tuple = ("tournament", 3)
+    crossover_prob: float = 0.5
+    mutation_prob: float = 0.1
+    sigma_start: float = 0.2
+    sigma_end: float = 0.01
+    elites: int = 2
+
+    def validate(self) -> None:
+        if self.population < 2:
+            raise ValueError(f"ga.population = {self.population} is out of range: at least 2")
+        if self.generations < 1:
+            raise ValueError("ga.generations = 0 is out of range: at least 1")
+        if not 0 <= self.elites < self.population:
+            raise ValueError(f"ga.elites = {self.elites} is out of range: less than the population {self.population}")
+        for k, v in (("ga.crossover_prob", self.crossover_prob), ("ga.mutation_prob", self.mutation_prob)):
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"{k} = {v} is out of range: [0, 1]")
+        if self.encoding[0] == "binary":
+            _, bits, lo, hi = self.encoding
+            if not 1 <= bits <= 32:
+                raise ValueError(f"ga.bits = {bits} is out of range: 1..=32")
+            if not lo < hi:
+                raise ValueError(f"ga.range = [{lo}, {hi}] is out of range: lo < hi")
+        if self.selection[0] == "tournament" and self.selection[1] < 1:
+            raise ValueError("ga.tournament = 0 is out of range: at least 1")
+
+    def sigma(self, g: int) -> float:
+        """σ of the Gaussian mutation at generation ``g`` (geometric from start to end)."""
+        t = g / (self.generations - 1) if self.generations > 1 else 0.0
+        return self.sigma_start * (self.sigma_end / self.sigma_start) ** min(t, 1.0)
+
+
+def encode_gene(v: float, bits: int, lo: float, hi: float) -> list[int]:
+    mx = float((1 << bits) - 1)
+    code = min(max(_round_half_away(((v - lo) / (hi - lo)) * mx), 0), int(mx))
+    return [(code >> (bits - 1 - b)) & 1 for b in range(bits)]
+
+
+def decode_gene(code: Sequence[int], lo: float, hi: float) -> float:
+    v = 0
+    for b in code:
+        v = (v << 1) | b
+    return lo + (hi - lo) * float(v) / float((1 << len(code)) - 1)
+
+
+def encode(genes: Sequence[float], encoding: tuple) -> list:
+    if encoding[0] == "real":
+        return [float(g) for g in genes]
+    _, bits, lo, hi = encoding
+    return [b for g in genes for b in encode_gene(g, bits, lo, hi)]
+
+
+def decode(chrom: Sequence, encoding: tuple) -> list[float]:
+    if encoding[0] == "real":
+        return list(chrom)
+    _, bits, lo, hi = encoding
+    return [decode_gene(chrom[i : i + bits], lo, hi) for i in range(0, len(chrom), bits)]
+
+
+def argmax(fitness: Sequence[float]) -> int:
+    """Index of the fittest (first on ties; NaN counts as worst)."""
+    best = 0
+    for i, f in enumerate(fitness):
+        if f > fitness[best] or math.isnan(fitness[best]):
+            best = i
+    return best
+
+
+def ranking(fitness: Sequence[float]) -> list[int]:
+    """Indices from the fittest down (stable, NaN last)."""
+    key = [(-math.inf if math.isnan(f) else f) for f in fitness]
+    return sorted(range(len(fitness)), key=lambda i: key[i], reverse=True)
+
+
+def select(selection: tuple, fitness: Sequence[float], rng: Rng) -> int:
+    if selection[0] == "roulette":
+        total = 0.0
+        for f in fitness:  # summed in order, like the Rust iterator (sum() compensates on 3.12+)
+            total += max(f, 0.0)
+        if not total > 0.0:
+            return rng.below(len(fitness))
+        r = rng.uniform() * total
+        for i, f in enumerate(fitness):
+            r -= max(f, 0.0)
+            if r < 0.0:
+                return i
+        return len(fitness) - 1
+    best = rng.below(len(fitness))
+    for _ in range(1, selection[1]):
+        c = rng.below(len(fitness))
+        if fitness[c] > fitness[best]:
+            best = c
+    return best
+
+
+@dataclass
+class Ga:
+    """The population and the generator (``ga::Ga``): everything a checkpoint needs."""
+
+    config: GaConfig
+    genes: int
+    generation: int
+    population: list[list]
+    rng: Rng
+
+    @classmethod
+    def new(cls, config: GaConfig, genes: int, seed: int, seeds: Sequence[Sequence[float]] = ()) -> Ga:
+        """A random population; ``seeds`` replace the first individuals (the passive network)."""
+        rng = Rng(seed)
+        pop: list[list] = []
+        enc = config.encoding
+        for p in range(config.population):
+            if p < len(seeds):
+                pop.append(encode(seeds[p], enc))
+            elif enc[0] == "binary":
+                pop.append([rng.next_u64() >> 63 for _ in range(genes * enc[1])])
+            else:
+                pop.append([(2.0 * rng.uniform() - 1.0) * enc[1] for _ in range(genes)])
+        return cls(config, genes, 0, pop, rng)
+
+    def decoded(self) -> np.ndarray:
+        """Gene vectors of the population, ``(population, genes)`` float64."""
+        return np.array([decode(c, self.config.encoding) for c in self.population], dtype=np.float64)
+
+    def evolve(self, fitness: Sequence[float]) -> None:
+        """Breeds the next generation from this one's fitness (higher is better)."""
+        cfg, rng = self.config, self.rng
+        n = cfg.population
+        if len(fitness) != n:
+            raise ValueError(f"{len(fitness)} fitness values for a population of {n}")
+        order = ranking(fitness)
+        nxt = [list(self.population[i]) for i in order[: cfg.elites]]
+        real = cfg.encoding[0] == "real"
+        sigma = cfg.sigma(self.generation) if real else 0.0
+        while len(nxt) < n:
+            pa = select(cfg.selection, fitness, rng)
+            pb = select(cfg.selection, fitness, rng)
+            a, b = list(self.population[pa]), list(self.population[pb])
+            cross = rng.chance(cfg.crossover_prob)
+            if real:
+                if cross:
+                    for i in range(len(a)):
+                        if rng.next_u64() & 1:
+                            a[i], b[i] = b[i], a[i]
+                for x in (a, b):
+                    for i in range(len(x)):
+                        if rng.chance(cfg.mutation_prob):
+                            x[i] += sigma * rng.normal()
+            else:
+                if cross and len(a) >= 2:
+                    cut = 1 + rng.below(len(a) - 1)
+                    a[cut:], b[cut:] = b[cut:], a[cut:]
+                for x in (a, b):
+                    for i in range(len(x)):
+                        if rng.chance(cfg.mutation_prob):
+                            x[i] ^= 1
+            nxt.append(a)
+            if len(nxt) < n:
+                nxt.append(b)
+        self.population = nxt
+        self.generation += 1
+
+    def state(self) -> dict[str, Any]:
+        return {"generation": self.generation, "population": self.population, "rng": list(self.rng.s)}
+
+    @classmethod
+    def from_state(cls, config: GaConfig, genes: int, st: dict[str, Any]) -> Ga:
+        return cls(config, genes, int(st["generation"]), [list(c) for c in st["population"]], Rng(state=st["rng"]))
+
+
+# ------------------------------------------------------------------------------------ presets
+
+
+@dataclass
+class Preset:
+    """Training settings (``train::Preset``): the GA, the network, the observation and the
+    episodes (``roads`` per individual, ``train_duration``/``train_warmup`` seconds at physics
+    step ``train_dt``), the finalists re-ranked on ``validation_roads`` and ``heldout_cars``."""
+
+    name: str
+    ga: GaConfig
+    arch: Arch
+    observation: str
+    roads: int = 8
+    train_duration: float = 3.0
+    train_warmup: float = 0.5
+    train_dt: float = 0.002
+    finalists: int = 5
+    validation_roads: int = 32
+    heldout_cars: int = 64
+    fitness: str = "inverse_j"
+
+    @classmethod
+    def neuro(cls) -> Preset:
+        """Real-coded GA, tournament of 3, 2 elites, a 9-16-2 network on ``sensors``."""
+        return cls("neuro", GaConfig(), Arch("joint", (16,)), "sensors")
+
+    @classmethod
+    def paper(cls) -> Preset:
+        """The paper's binary GA (12 bits on [-4, 4], roulette, population 45, 100 generations)
+        on two 1-10-3-1 networks reading the body acceleration."""
+        ga = GaConfig(45, 100, ("binary", 12, -4.0, 4.0), ("roulette",), 0.5, 0.01, 0.0, 0.0, 1)
+        return cls("paper", ga, Arch("per_axle", (10, 3)), "paper", 8, 1.5, 0.3, 0.004)
+
+    @classmethod
+    def by_name(cls, name: str) -> Preset:
+        if name == "neuro":
+            return cls.neuro()
+        if name == "paper":
+            return cls.paper()
+        raise ValueError(f"preset = {name!r} is out of range: 'neuro' or 'paper'")
+
+    def validate(self) -> None:
+        self.ga.validate()
+        if self.roads < 1:
+            raise ValueError("roads = 0 is out of range: at least 1")
+        if self.heldout_cars < 1:
+            raise ValueError("heldout_cars = 0 is out of range: at least 1")
+        if not (self.train_duration > self.train_warmup >= 0.0):
+            raise ValueError(
+                f"train_duration = {self.train_duration} is out of range: longer than train_warmup = {self.train_warmup}"
+            )
+        if self.fitness != "inverse_j":
+            raise ValueError(f"fitness = {self.fitness!r}: only 'inverse_j' (1/J̄) is available here")
+
+    def train_config(self, base: dict[str, Any]) -> dict[str, Any]:
+        """The config of the training episodes from the effective base config (``halfcar-env
+        config`` JSON): this preset's observation, episode and step, and ``road.streams = roads``
+        so that a batch holds whole individuals on common roads."""
+        c = copy.deepcopy(base)
+        c["observation"] = self.observation
+        sim = c["sim"]
+        sim["duration"] = self.train_duration
+        sim["warmup"] = self.train_warmup
+        if self.train_dt > 0.0:
+            period = sim["dt"] * sim["substeps"]
+            sim["dt"] = self.train_dt
+            sim["substeps"] = max(_round_half_away(period / self.train_dt), 1)
+        c["road"]["streams"] = self.roads
+        return c
+
+    def eval_config(self, base: dict[str, Any]) -> dict[str, Any]:
+        """The held-out config: the base config with this preset's observation."""
+        c = copy.deepcopy(base)
+        c["observation"] = self.observation
+        return c
+
+    def to_json(self) -> dict[str, Any]:
+        d = {k: v for k, v in self.__dict__.items() if k not in ("ga", "arch")}
+        d["ga"] = dict(self.ga.__dict__)
+        d["arch"] = {"kind": self.arch.kind, "hidden": list(self.arch.hidden)}
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Preset:
+        d = dict(d)
+        ga = dict(d.pop("ga"))
+        ga["encoding"], ga["selection"] = tuple(ga["encoding"]), tuple(ga["selection"])
+        arch = d.pop("arch")
+        return cls(ga=GaConfig(**ga), arch=Arch(arch["kind"], tuple(arch["hidden"])), **d)
+
+
+# --------------------------------------------------------------------------------- evaluation
+
+
+def mean_in_order(values: Sequence[float]) -> float:
+    """Sum in order, then divide: what the Rust trainer's iterator sums give."""
+    s = 0.0
+    for v in values:
+        s += float(v)
+    return s / len(values)
+
+
+def run_episode(env: Any, act: Any, seed: int) -> np.ndarray:
+    """Resets ``env`` (a :class:`~halfcar_gym.HalfCarVectorEnv`) from ``seed``, runs one episode
+    with ``act(obs) -> actions`` and returns each car's J, :data:`DIVERGED_J` for a car that
+    diverged (terminated) or exceeded it."""
+    obs, _ = env.reset(seed=int(seed))
+    dead = np.zeros(env.num_envs, dtype=bool)
+    for _ in range(env.max_episode_steps):
+        obs, _, term, _, _ = env.step(act(obs))
+        dead |= term.astype(bool)
+    j = np.asarray(env.metrics()["J"], dtype=np.float64)
+    bad = dead | ~(j <= DIVERGED_J)
+    return np.where(bad, DIVERGED_J, j)
+
+
+def population_j(env: Any, arch: Arch, genes: np.ndarray, roads: int, seed: int) -> list[float]:
+    """J̄ of each individual (rows of ``genes``) on the ``roads`` roads from ``seed``. ``env`` has
+    ``len(genes) * roads`` cars and ``road.streams = roads``: car ``j·roads + r`` is individual
+    ``j`` on road ``r``."""
+    pop = Population(arch, env.single_observation_space.shape[0], genes)
+    if env.num_envs != pop.size * roads:
+        raise ValueError(f"an env of {env.num_envs} cars for {pop.size} individuals × {roads} roads")
+    j = run_episode(env, pop.act, seed)
+    return [mean_in_order(j[i * roads : (i + 1) * roads]) for i in range(pop.size)]
+
+
+class EnvPool:
+    """``HalfCarVectorEnv`` sessions of one config on one private ``halfcar-env serve``, one
+    session per batch size (a generation, the finalists), opened on first use."""
+
+    def __init__(self, config: dict[str, Any], binary: str | None = None, timeout: float = 30.0) -> None:
+        from ._server import EmbeddedServer
+
+        self.config = config
+        self.timeout = timeout
+        self.server = EmbeddedServer(1 << 20, binary=binary, max_sessions=8)
+        self.envs: dict[int, Any] = {}
+
+    def get(self, n: int) -> Any:
+        from .env import HalfCarVectorEnv
+
+        env = self.envs.get(n)
+        if env is None:
+            if len(self.envs) >= 6:  # keep within the server's sessions
+                for e in self.envs.values():
+                    e.close()
+                self.envs.clear()
+            env = HalfCarVectorEnv(n, config=self.config, server=self.server.name, copy=False, timeout=self.timeout)
+            self.envs[n] = env
+        return env
+
+    def close(self) -> None:
+        for e in self.envs.values():
+            try:
+                e.close()
+            except Exception:  # noqa: BLE001 - closing after the server died
+                pass
+        self.envs.clear()
+        self.server.stop()
+
+
+class Worker:
+    """Evaluation on a private ``halfcar-env serve`` process: the body of a Ray actor
+    (:mod:`halfcar_gym.distributed`) and of the single-process :class:`LocalBackend`.
+
+    Stateless between calls (each carries the config, the network and the genes), so a restarted
+    actor needs no re-configuration; sessions and servers are opened on first use and kept."""
+
+    def __init__(self, binary: str | None = None, call_timeout: float = 30.0) -> None:
+        self.binary = binary
+        self.call_timeout = call_timeout
+        self.pools: dict[str, EnvPool] = {}
+
+    def pid(self) -> int:
+        import os
+
+        return os.getpid()
+
+    def server_pids(self) -> list[int]:
+        return [p.server.pid for p in self.pools.values()]
+
+    def _pool(self, config: dict[str, Any]) -> EnvPool:
+        import json
+
+        key = json.dumps(config, sort_keys=True)
+        pool = self.pools.get(key)
+        if pool is None:
+            if len(self.pools) >= 2:  # the training and the held-out configs: drop older ones
+                for p in self.pools.values():
+                    p.close()
+                self.pools.clear()
+            pool = EnvPool(config, self.binary, timeout=self.call_timeout)
+            self.pools[key] = pool
+        return pool
+
+    def _retry(self, config: dict[str, Any], fn: Any) -> Any:
+        """Runs ``fn(pool)``; when the server died meanwhile, starts a new one and runs it again
+        (an episode starts from a reset, so the result is the same)."""
+        from .errors import HalfCarTimeoutError, ServerGoneError
+
+        for attempt in range(3):
+            pool = self._pool(config)
+            try:
+                return fn(pool)
+            except (ServerGoneError, HalfCarTimeoutError):
+                if attempt == 2:
+                    raise
+                pool.close()
+                self.pools = {k: p for k, p in self.pools.items() if p is not pool}
+        raise AssertionError("unreachable")
+
+    def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:
+        """The effective config of ``--config``/``--set`` (``halfcar-env config``)."""
+        return effective_config(config_file, sets, self.binary)
+
+    def spec(self, config: dict[str, Any]) -> dict[str, Any]:
+        """Observation names and scales, control period and episode steps of ``config``."""
+
+        def run(pool: EnvPool) -> dict[str, Any]:
+            env = pool.get(1)
+            return {
+                "obs_names": list(env.obs_names),
+                "obs_scales": env.obs_scales.tolist(),
+                "control_dt": env.control_dt,
+                "max_episode_steps": env.max_episode_steps,
+            }
+
+        return self._retry(config, run)
+
+    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> tuple[list[float], float]:
+        """J̄ of each row of ``genes`` on ``roads`` roads from ``seed`` (``config`` has
+        ``road.streams = roads``), and the seconds it took."""
+        import time
+
+        t0 = time.perf_counter()
+        genes = np.asarray(genes, dtype=np.float64)
+        js = self._retry(config, lambda pool: population_j(pool.get(len(genes) * roads), arch, genes, roads, seed))
+        return js, time.perf_counter() - t0
+
+    def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]:
+        """Per-car J of one individual's networks on ``cars`` cars from ``seed`` (car i on
+        stream seed + i)."""
+
+        def run(pool: EnvPool) -> list[float]:
+            env = pool.get(cars)
+            pop = Population(arch, env.single_observation_space.shape[0], np.asarray(genes, dtype=np.float64)[None])
+            return run_episode(env, pop.act, seed).tolist()
+
+        return self._retry(config, run)
+
+    def close(self) -> None:
+        for p in self.pools.values():
+            p.close()
+        self.pools.clear()
+
+
+def effective_config(config_file: str | None, sets: Sequence[str], binary: str | None = None) -> dict[str, Any]:
+    """Runs ``halfcar-env config`` and returns the effective config (defaults, then the file,
+    then each ``--set``), or raises :class:`~halfcar_gym.errors.ConfigError` with its message."""
+    import json
+    import os
+    import subprocess
+
+    from ._server import find_binary
+    from .errors import ConfigError
+
+    args = [binary or find_binary(), "config"]
+    if config_file:
+        args += ["--config", str(config_file)]
+    for s in sets:
+        args += ["--set", s]
+    p = subprocess.run(args, capture_output=True, text=True, timeout=30, env={**os.environ, "RUST_BACKTRACE": "0"})
+    if p.returncode != 0:
+        msg = p.stderr.strip().removeprefix("Error: ")
+        raise ConfigError(msg or f"{args[0]} config failed with exit code {p.returncode}")
+    return json.loads(p.stdout)
+
+
+class Backend(Protocol):
+    """Where evaluation runs: :class:`LocalBackend` or :class:`halfcar_gym.distributed.RayBackend`."""
+
+    def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]: ...
+    def spec(self, config: dict[str, Any]) -> dict[str, Any]: ...
+    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> list[float]: ...
+    def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]: ...
+    def close(self) -> None: ...
+
+
+class LocalBackend:
+    """Everything in this process, on one private server (the single-process reference)."""
+
+    def __init__(self, binary: str | None = None, batch: int = 64) -> None:
+        self.worker = Worker(binary)
+        self.batch = batch
+
+    def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:
+        return self.worker.config(config_file, sets)
+
+    def spec(self, config: dict[str, Any]) -> dict[str, Any]:
+        return self.worker.spec(config)
+
+    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> list[float]:
+        out: list[float] = []
+        for s in range(0, len(genes), self.batch):
+            out += self.worker.evaluate(config, arch, roads, genes[s : s + self.batch], seed)[0]
+        return out
+
+    def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]:
+        return self.worker.heldout(config, arch, genes, cars, seed)
+
+    def close(self) -> None:
+        self.worker.close()
+
+
+class Evaluator:
+    """A :class:`Backend` bound to a training config, a network and K roads."""
+
+    def __init__(self, backend: Backend, train_config: dict[str, Any], arch: Arch, roads: int) -> None:
+        self.backend, self.config, self.arch, self.roads = backend, train_config, arch, roads
+        self.obs_dim = len(backend.spec(train_config)["obs_names"])
+
+    def evaluate(self, genes: np.ndarray, seed: int) -> list[float]:
+        return self.backend.evaluate(self.config, self.arch, self.roads, genes, seed)
+
+
+@dataclass
+class LogRow:
+    """One row of ``log.csv``."""
+
+    generation: int
+    best_fitness: float
+    mean_fitness: float
+    std_fitness: float
+    best_j: float
+    mean_j: float
+    evaluations: int
+    wall_s: float
+
+    def csv(self) -> str:
+        return (
+            f"{self.generation},{_f6(self.best_fitness)},{_f6(self.mean_fitness)},{_f6(self.std_fitness)},"
+            f"{_f6(self.best_j)},{_f6(self.mean_j)},{self.evaluations},{self.wall_s:.3f}"
+        )
+
+
+LOG_HEADER = "generation,best_fitness,mean_fitness,std_fitness,best_J,mean_J,evaluations,wall_s"
+
+
+def _f6(v: float) -> str:
+    """Rust's ``{:.6}`` (``inf``, ``NaN``)."""
+    if math.isnan(v):
+        return "NaN"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return f"{v:.6f}"
+
+
+def stats(f: Sequence[float]) -> tuple[float, float]:
+    m = mean_in_order(f)
+    v = 0.0
+    for x in f:
+        v += (x - m) * (x - m)
+    return m, math.sqrt(v / len(f))
+
+
+@dataclass
+class GenerationResult:
+    row: LogRow
+    champion: list[float] | None
+    #: evaluations so far, the finalists' validation included
+    evaluations: int
+
+
+def generation(ga: Ga, preset: Preset, evaluator: Evaluator, seed: int, evaluations: int, clock: Any) -> GenerationResult:
+    """Evaluates ``ga``'s current generation, logs it and breeds the next (or, after the last,
+    ranks the finalists on the validation roads and returns the champion), as ``run_ga``."""
+    g = ga.generation
+    genes = ga.decoded()
+    js = evaluator.evaluate(genes, train_seed(seed, g))
+    fit = [1.0 / j for j in js]
+    mean, std = stats(fit)
+    best = argmax(fit)
+    evaluations += len(js)
+    # the row is taken before the finalists' validation, as in run_ga (wall: ``clock()`` seconds)
+    row = LogRow(g, fit[best], mean, std, js[best], mean_in_order(js), evaluations, clock())
+    champion = None
+    if g + 1 >= preset.ga.generations:
+        fin = ranking(fit)[: max(preset.finalists, 1)]
+        rounds = max(preset.validation_roads // preset.roads, 1)
+        vf = [0.0] * len(fin)
+        for r in range(rounds):
+            vs = validation_seed(seed) + r * preset.roads
+            vj = evaluator.evaluate(genes[fin], vs)
+            for i, j in enumerate(vj):
+                vf[i] += -j / rounds
+            evaluations += len(fin)
+        champion = [float(x) for x in genes[fin[argmax(vf)]]]
+        ga.generation += 1
+    else:
+        ga.evolve(fit)
+    return GenerationResult(row, champion, evaluations)

@@ -5,8 +5,10 @@
 # pip (torch for the SB3 test) plus the cargo build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# the halfcar-env binary is spawned by the end-to-end tests and by the Python client
-cargo build -p halfcar-env
+# the halfcar-env binary is spawned by the end-to-end tests and by the Python client; the Python
+# neuroevolution tests compare with halfcar-train
+cargo build -p halfcar-env -p halfcar-trainer
 cargo test --workspace
 py="$(python-client/scripts/install-test-deps.sh | tail -n 1)"
-HALFCAR_ENV_BIN="$PWD/target/debug/halfcar-env" "$py" -m pytest -q python-client/tests
+HALFCAR_ENV_BIN="$PWD/target/debug/halfcar-env" HALFCAR_TRAIN_BIN="$PWD/target/debug/halfcar-train" \
+    "$py" -m pytest -q python-client/tests

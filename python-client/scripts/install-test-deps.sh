@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Creates (or reuses) the Python test environment of python-client and installs the package with
-# its test extra (pytest, stable-baselines3 and so torch).
+# its test and ray extras (pytest, stable-baselines3 and so torch; Ray for the distributed tests).
 #
 #   python-client/scripts/install-test-deps.sh      # prints the venv's python at the end
 #
@@ -16,6 +16,6 @@ if [ ! -x "$venv/bin/python" ]; then
     "$python" -m venv "$venv"
 fi
 "$venv/bin/python" -m pip install --quiet --upgrade pip
-"$venv/bin/python" -m pip install --quiet -e "$here[test]"
-"$venv/bin/python" -c 'import halfcar_gym, iceoryx2, gymnasium, stable_baselines3, torch; print("halfcar_gym", halfcar_gym.__version__, "gymnasium", gymnasium.__version__, "sb3", stable_baselines3.__version__, "torch", torch.__version__)' >&2
+"$venv/bin/python" -m pip install --quiet -e "$here[test,ray]"
+"$venv/bin/python" -c 'import halfcar_gym, iceoryx2, gymnasium, stable_baselines3, torch, ray; print("halfcar_gym", halfcar_gym.__version__, "gymnasium", gymnasium.__version__, "sb3", stable_baselines3.__version__, "torch", torch.__version__, "ray", ray.__version__)' >&2
 echo "$venv/bin/python"

@@ -79,7 +79,10 @@ class RayBackend:
             return ray.get(refs, timeout=self.timeout)
         except ray.exceptions.GetTimeoutError:
             for r in refs:
-                ray.cancel(r, force=True)
+                try:  # best effort: a running actor task may not be interruptible
+                    ray.cancel(r)
+                except Exception:  # noqa: BLE001
+                    pass
             raise HalfCarTimeoutError(f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)") from None
         except ray.exceptions.RayTaskError as e:
             cause = getattr(e, "cause", None) or e

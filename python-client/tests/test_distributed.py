@@ -1,0 +1,298 @@
+"""Neuroevolution in Python and on Ray (issue 10): the Python GA, forward pass and policy files
+equal the Rust trainer's bit for bit; a Ray run with 2 actors equals the single-process run;
+killed actors and killed servers are recovered with the same result; no wait hangs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from halfcar_gym._server import find_train_binary
+from halfcar_gym.errors import ConfigError, HalfCarTimeoutError
+from halfcar_gym.neuro import Ga, GaConfig, LocalBackend, Preset, Rng, effective_config, mix64, train_seed
+from halfcar_gym.policy import BIPOLAR, LINEAR, Arch, PolicyFile, _forward, bipolar, fast_exp, forward_loop, layer_weights
+
+# small runs: 8 individuals × 4 roads of 1 s for 3 generations, held-out episodes of 2 s
+RUN = ["--generations", "3", "--population", "8", "--roads", "4", "--train-duration", "1.0"]
+SETS = ["--set", "sim.duration=2", "--set", "sim.warmup=0.5"]
+
+
+def small_preset() -> Preset:
+    p = Preset.neuro()
+    p.ga.generations, p.ga.population, p.roads, p.train_duration = 3, 8, 4, 1.0
+    return p
+
+
+def train_bin() -> str:
+    b = find_train_binary()
+    if b is None:
+        pytest.skip("halfcar-train is not built (cargo build -p halfcar-trainer)")
+    return b
+
+
+def log_without_wall(path: Path) -> list[str]:
+    return [",".join(line.split(",")[:7]) for line in path.read_text().splitlines()]
+
+
+# --------------------------------------------------------------------------- numerics, no env
+
+
+def test_bipolar_is_eq9_and_fast_exp_is_accurate() -> None:
+    x = np.linspace(-20, 20, 40001, dtype=np.float32)
+    want = 2.0 / (1.0 + np.exp(-x.astype(np.float64))) - 1.0
+    assert np.max(np.abs(bipolar(x) - want)) < 2e-7
+    rel = fast_exp(x).astype(np.float64) / np.exp(x.astype(np.float64)) - 1.0
+    assert np.max(np.abs(rel)) < 1e-6
+    assert bipolar(np.float32([200.0, -200.0])).tolist() == [1.0, -1.0]
+
+
+@pytest.mark.parametrize("layers,output", [([9, 16, 2], BIPOLAR), ([1, 10, 3, 1], BIPOLAR), ([12, 2], LINEAR), ([41, 16, 2], BIPOLAR)])
+def test_vectorised_forward_is_the_rust_loop_bit_for_bit(layers: list[int], output: str) -> None:
+    rng = np.random.default_rng(3)
+    n = sum(a * b + b for a, b in zip(layers[:-1], layers[1:]))
+    p, k = 7, 5
+    params = rng.normal(0, 0.7, (p, n)).astype(np.float32)
+    x = rng.normal(0, 2, (layers[0], p * k)).astype(np.float32)
+    w = layer_weights(layers, params, k)
+    a = _forward(layers, BIPOLAR, output, w, x)
+    b = forward_loop(layers, BIPOLAR, output, w, x)
+    assert a.dtype == np.float32 and np.array_equal(a.view(np.uint32), b.view(np.uint32))
+
+
+def test_seeds_and_rng_are_the_rust_ones() -> None:
+    # SplitMix64's published first outputs for seed 0 (mix64 of k·γ)
+    assert [mix64(0x9E3779B97F4A7C15 * k) for k in (1, 2)] == [0xE220A8397B1DCDAF, 0x6E789E6AA1B965F4]
+    r = Rng(7)
+    u = [r.uniform() for _ in range(20000)]
+    assert 0.49 < float(np.mean(u)) < 0.51 and min(u) >= 0.0 and max(u) < 1.0
+    z = [r.normal() for _ in range(20000)]
+    assert abs(float(np.mean(z))) < 0.03 and abs(float(np.std(z)) - 1.0) < 0.03
+    assert train_seed(0, 0) != train_seed(0, 1) and train_seed(0, 0) < 1 << 61
+
+
+def test_ga_keeps_elites_and_is_deterministic() -> None:
+    cfg = GaConfig(population=20, generations=10, elites=2, mutation_prob=1.0)
+
+    def run(seed: int) -> np.ndarray:
+        ga = Ga.new(cfg, 3, seed, [[0.0, 0.0, 0.0]])
+        for _ in range(9):
+            g = ga.decoded()
+            fit = [-float(np.sum((x - 0.5) ** 2)) for x in g]
+            order = np.argsort(fit, kind="stable")[::-1]
+            best = ga.population[int(order[0])]
+            ga.evolve(fit)
+            assert ga.population[0] == best
+        return ga.decoded()
+
+    assert np.array_equal(run(5), run(5))
+    assert not np.array_equal(run(5), run(6))
+
+
+# ------------------------------------------------------------------ Python vs the Rust trainer
+
+
+@pytest.fixture(scope="module")
+def rust_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("rust") / "run"
+    subprocess.run([train_bin(), "train", *RUN, *SETS, "--out", str(out), "-q", "--no-report"], check=True, capture_output=True, timeout=600)
+    return out
+
+
+@pytest.fixture(scope="module")
+def python_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("python") / "run"
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", *RUN, *SETS, "--out", str(out), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "GA neuro (9-16-2)" in p.stdout and "passive" in p.stdout, p.stdout
+    return out
+
+
+def test_python_run_equals_halfcar_train_train(rust_run: Path, python_run: Path) -> None:
+    """Same seed and settings: the same log.csv (every column but wall_s), the same champion
+    weights and the same held-out J̄ and comparison scores, to the bit."""
+    assert log_without_wall(python_run / "log.csv") == log_without_wall(rust_run / "log.csv")
+    a, b = PolicyFile.read(rust_run), PolicyFile.read(python_run)
+    assert [n.layers for n in a.nets] == [n.layers for n in b.nets] == [[9, 16, 2]]
+    assert all(np.array_equal(x.params, y.params) for x, y in zip(a.nets, b.nets))
+    assert (a.heldout_j, a.obs_names, a.obs_scales, a.observation, a.mode, a.trained_by, a.seed) == (
+        b.heldout_j,
+        b.obs_names,
+        b.obs_scales,
+        b.observation,
+        b.mode,
+        b.trained_by,
+        b.seed,
+    )
+    assert [(s.name, s.j) for s in a.scores] == [(s.name, s.j) for s in b.scores]
+    assert json.loads(a.config_json) == json.loads(b.config_json)
+    sa, sb = json.loads((rust_run / "policy.json").read_text()), json.loads((python_run / "policy.json").read_text())
+    assert sa == sb
+    # and the Python folder has the Rust trainer's report
+    assert (python_run / "report" / "report.md").is_file() and (python_run / "report" / "convergence.png").is_file()
+
+
+def test_policy_files_cross_languages(rust_run: Path, python_run: Path) -> None:
+    raw = (rust_run / "policy.bin").read_bytes()
+    assert PolicyFile.from_bytes(raw).to_bytes() == raw  # the codec is the Rust serde layout
+    with pytest.raises(ValueError, match="not a halfcar policy file"):
+        PolicyFile.from_bytes(raw[:40], "cut.bin")
+    # a policy written by Python runs in halfcar-train evaluate, same numbers as the Rust file's
+    ev = [
+        json.loads(subprocess.run([train_bin(), "evaluate", "--policy", str(d / "policy.bin"), "--cars", "8", "--json", *SETS], check=True, capture_output=True, text=True, timeout=300).stdout)
+        for d in (rust_run, python_run)
+    ]
+    assert ev[0] == ev[1]
+
+
+def test_rust_policy_runs_in_python_with_its_heldout_j(rust_run: Path) -> None:
+    """A Rust-trained policy.bin evaluated here on its run's held-out roads gives the J̄ the
+    trainer stored, to the bit (forward pass, observation maps and the episode loop)."""
+    from halfcar_gym import HalfCarVectorEnv
+    from halfcar_gym.neuro import heldout_seed, mean_in_order, run_episode
+
+    pf = PolicyFile.read(rust_run)
+    env = HalfCarVectorEnv(64, config=json.loads(pf.config_json))
+    try:
+        pol = pf.policy()
+        pol.adapt_to(env.obs_scales)
+        assert mean_in_order(run_episode(env, pol.act, heldout_seed(pf.seed))) == pf.heldout_j
+    finally:
+        env.close()
+
+
+def test_resume_continues_the_same_run(python_run: Path, tmp_path: Path) -> None:
+    from halfcar_gym.train_ray import run
+
+    backend = LocalBackend()
+    try:
+        sets = ["sim.duration=2", "sim.warmup=0.5"]
+        first = run(backend, small_preset(), seed=0, out=tmp_path, sets=sets, quiet=True, report=False, stop_after=2)
+        assert first["interrupted"] and len(first["log"]) == 2
+        s = run(backend, small_preset(), seed=0, out=tmp_path, resume=True, quiet=True, report=False)
+    finally:
+        backend.close()
+    assert log_without_wall(tmp_path / "log.csv") == log_without_wall(python_run / "log.csv")
+    assert s["heldout_j"] == PolicyFile.read(python_run).heldout_j
+
+
+def test_driver_reports_config_errors_by_key(tmp_path: Path) -> None:
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", "--set", "road.speed=-3", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "road.speed" in p.stderr, p.stderr
+    with pytest.raises(ConfigError, match="bogus"):
+        LocalBackend().config(None, ["road.bogus=1"])
+
+
+# ------------------------------------------------------------------------------------------ Ray
+
+@pytest.fixture(scope="module")
+def ray_cluster() -> object:
+    """A local Ray cluster of 2 CPUs (its workers inherit HALFCAR_ENV_BIN from this process)."""
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'halfcar-gym[ray]')")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _actor_servers_gone(pids: list[int]) -> bool:
+    out = subprocess.run(["pgrep", "-af", "halfcar-env serve"], capture_output=True, text=True).stdout
+    return not any(f"pyenv-{p}-" in line for line in out.splitlines() for p in pids)
+
+
+def test_two_ray_actors_equal_the_single_process_run(ray_cluster: object, python_run: Path, tmp_path: Path) -> None:
+    from halfcar_gym.distributed import RayBackend
+    from halfcar_gym.train_ray import run
+
+    backend = RayBackend(2, timeout=300)
+    pids = backend.pids()
+    try:
+        assert len(set(pids)) == 2
+        s = run(backend, small_preset(), seed=0, out=tmp_path, sets=["sim.duration=2", "sim.warmup=0.5"], quiet=True, report=False)
+        # the generations (and the finalists' validation) really ran on both actors
+        assert len(backend.timings) >= 3 and all(n > 0 for _, _, n in backend.timings)
+    finally:
+        backend.close()
+    assert log_without_wall(tmp_path / "log.csv") == log_without_wall(python_run / "log.csv")
+    ref = PolicyFile.read(python_run)
+    got = PolicyFile.read(tmp_path)
+    assert np.array_equal(got.nets[0].params, ref.nets[0].params) and s["heldout_j"] == ref.heldout_j
+    assert (tmp_path / "ray.csv").read_text().startswith("call,wall_s,slowest_actor_s,ray_overhead_s,car_steps_per_s")
+    deadline = time.monotonic() + 10
+    while not _actor_servers_gone(pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _actor_servers_gone(pids), "an actor's halfcar-env server outlived the actor"
+
+
+def _train_config(duration: float = 1.0) -> dict:
+    p = small_preset()
+    p.train_duration = duration
+    return p.train_config(effective_config(None, []))
+
+
+def _generation(backend: object, cfg: dict, genes: np.ndarray) -> list[float]:
+    p = small_preset()
+    return backend.evaluate(cfg, p.arch, p.roads, genes, 1234)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("victim", ["actor", "server"])
+def test_a_killed_actor_or_server_is_recovered_with_the_same_result(ray_cluster: object, victim: str) -> None:
+    from halfcar_gym.distributed import RayBackend
+
+    genes = np.random.default_rng(0).normal(0, 0.3, (16, Arch("joint", (16,)).genes(9)))
+    backend = RayBackend(2, timeout=300)
+    try:
+        cfg = _train_config(duration=12.0)  # 6000 steps: a generation of ~2 s on 2 actors
+        want = _generation(backend, cfg, genes)  # also starts both actors' servers
+        before = backend.pids()
+        servers = backend.server_pids()
+        got: list[list[float]] = []
+        t = threading.Thread(target=lambda: got.append(_generation(backend, cfg, genes)))
+        t.start()
+        time.sleep(0.5)
+        assert t.is_alive(), "the generation ended before the kill: make it longer"
+        os.kill(before[1] if victim == "actor" else servers[1][0], signal.SIGKILL)
+        t.join(timeout=240)
+        assert not t.is_alive(), "the generation did not complete after the kill"
+        assert got == [want]
+        after = backend.pids()
+        if victim == "actor":
+            assert after[1] != before[1] and after[0] == before[0], "Ray did not restart the killed actor"
+        else:
+            assert after == before and backend.server_pids()[1] != servers[1], "the actor did not start a new server"
+    finally:
+        backend.close()
+
+
+def test_the_driver_gives_up_after_its_timeout(ray_cluster: object) -> None:
+    from halfcar_gym.distributed import RayBackend
+
+    genes = np.zeros((64, Arch("joint", (16,)).genes(9)))
+    cfg = _train_config()
+    backend = RayBackend(2, timeout=0.5)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(HalfCarTimeoutError, match="within 0.5 s"):
+            _generation(backend, cfg, genes)
+        assert time.monotonic() - t0 < 30
+    finally:
+        backend.close()

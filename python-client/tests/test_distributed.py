@@ -19,7 +19,17 @@ import pytest
 from halfcar_gym._server import find_train_binary
 from halfcar_gym.errors import ConfigError, HalfCarTimeoutError
 from halfcar_gym.neuro import Ga, GaConfig, LocalBackend, Preset, Rng, effective_config, mix64, train_seed
-from halfcar_gym.policy import BIPOLAR, LINEAR, Arch, PolicyFile, _forward, bipolar, fast_exp, forward_loop, layer_weights
+from halfcar_gym.policy import (
+    BIPOLAR,
+    LINEAR,
+    Arch,
+    PolicyFile,
+    _forward,
+    bipolar,
+    fast_exp,
+    forward_loop,
+    layer_weights,
+)
 
 # small runs: 8 individuals × 4 roads of 1 s for 3 generations, held-out episodes of 2 s
 RUN = ["--generations", "3", "--population", "8", "--roads", "4", "--train-duration", "1.0"]
@@ -55,7 +65,9 @@ def test_bipolar_is_eq9_and_fast_exp_is_accurate() -> None:
     assert bipolar(np.float32([200.0, -200.0])).tolist() == [1.0, -1.0]
 
 
-@pytest.mark.parametrize("layers,output", [([9, 16, 2], BIPOLAR), ([1, 10, 3, 1], BIPOLAR), ([12, 2], LINEAR), ([41, 16, 2], BIPOLAR)])
+@pytest.mark.parametrize(
+    "layers,output", [([9, 16, 2], BIPOLAR), ([1, 10, 3, 1], BIPOLAR), ([12, 2], LINEAR), ([41, 16, 2], BIPOLAR)]
+)
 def test_vectorised_forward_is_the_rust_loop_bit_for_bit(layers: list[int], output: str) -> None:
     rng = np.random.default_rng(3)
     n = sum(a * b + b for a, b in zip(layers[:-1], layers[1:]))
@@ -103,7 +115,12 @@ def test_ga_keeps_elites_and_is_deterministic() -> None:
 @pytest.fixture(scope="module")
 def rust_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("rust") / "run"
-    subprocess.run([train_bin(), "train", *RUN, *SETS, "--out", str(out), "-q", "--no-report"], check=True, capture_output=True, timeout=600)
+    subprocess.run(
+        [train_bin(), "train", *RUN, *SETS, "--out", str(out), "-q", "--no-report"],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
     return out
 
 
@@ -152,7 +169,15 @@ def test_policy_files_cross_languages(rust_run: Path, python_run: Path) -> None:
         PolicyFile.from_bytes(raw[:40], "cut.bin")
     # a policy written by Python runs in halfcar-train evaluate, same numbers as the Rust file's
     ev = [
-        json.loads(subprocess.run([train_bin(), "evaluate", "--policy", str(d / "policy.bin"), "--cars", "8", "--json", *SETS], check=True, capture_output=True, text=True, timeout=300).stdout)
+        json.loads(
+            subprocess.run(
+                [train_bin(), "evaluate", "--policy", str(d / "policy.bin"), "--cars", "8", "--json", *SETS],
+                check=True,
+                capture_output=True,
+                text=True,
+                timeout=300,
+            ).stdout
+        )
         for d in (rust_run, python_run)
     ]
     assert ev[0] == ev[1]
@@ -191,7 +216,17 @@ def test_resume_continues_the_same_run(python_run: Path, tmp_path: Path) -> None
 
 def test_driver_reports_config_errors_by_key(tmp_path: Path) -> None:
     p = subprocess.run(
-        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", "--set", "road.speed=-3", "--out", str(tmp_path)],
+        [
+            sys.executable,
+            "-m",
+            "halfcar_gym.train_ray",
+            "--address",
+            "local",
+            "--set",
+            "road.speed=-3",
+            "--out",
+            str(tmp_path),
+        ],
         capture_output=True,
         text=True,
         timeout=60,
@@ -202,6 +237,7 @@ def test_driver_reports_config_errors_by_key(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------ Ray
+
 
 @pytest.fixture(scope="module")
 def ray_cluster() -> object:
@@ -227,7 +263,15 @@ def test_two_ray_actors_equal_the_single_process_run(ray_cluster: object, python
     pids = backend.pids()
     try:
         assert len(set(pids)) == 2
-        s = run(backend, small_preset(), seed=0, out=tmp_path, sets=["sim.duration=2", "sim.warmup=0.5"], quiet=True, report=False)
+        s = run(
+            backend,
+            small_preset(),
+            seed=0,
+            out=tmp_path,
+            sets=["sim.duration=2", "sim.warmup=0.5"],
+            quiet=True,
+            report=False,
+        )
         # the generations (and the finalists' validation) really ran on both actors
         assert len(backend.timings) >= 3 and all(n > 0 for _, _, n in backend.timings)
     finally:

@@ -26,7 +26,8 @@ genes), so a restarted actor needs no re-configuration.
 from __future__ import annotations
 
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -52,6 +53,11 @@ class RayBackend:
             gives up with :class:`~halfcar_gym.errors.HalfCarTimeoutError` naming it.
         max_restarts: how often Ray restarts a dead actor and retries its task.
         num_cpus: CPUs reserved per actor (one env server and one Python process each).
+        spin: seconds each actor and its server busy-poll for each other before blocking.
+            Default 0: an actor and its server are two processes, and with one actor per CPU
+            (the default) a spinning peer takes the core the other needs (2-CPU machine, 2
+            actors: 0.59 s per `neuro` generation without spinning, 0.79 s with 2 ms; with
+            one actor alone on 2 CPUs spinning halves the time; ``benchmarks/bench_ray.py``).
     """
 
     def __init__(
@@ -62,15 +68,18 @@ class RayBackend:
         timeout: float = 600.0,
         max_restarts: int = 3,
         num_cpus: float = 1.0,
+        spin: float = 0.0,
     ) -> None:
         if not ray.is_initialized():
-            raise HalfCarError("RayBackend needs ray.init(...) first (or run python -m halfcar_gym.train_ray --address ...)")
+            raise HalfCarError(
+                "RayBackend needs ray.init(...) first (or run python -m halfcar_gym.train_ray --address ...)"
+            )
         n = actors if actors is not None else max(int(ray.cluster_resources().get("CPU", 1) // num_cpus), 1)
         if n < 1:
             raise ValueError(f"actors = {n} is out of range: at least 1")
         self.timeout = timeout
         cls = ray.remote(num_cpus=num_cpus, max_restarts=max_restarts, max_task_retries=max_restarts)(Worker)
-        self.actors = [cls.remote(binary) for _ in range(n)]
+        self.actors = [cls.remote(binary, spin=spin) for _ in range(n)]
         #: per :meth:`evaluate`: (wall seconds of the call, slowest actor's own seconds, cars)
         self.timings: list[tuple[float, float, int]] = []
 
@@ -83,7 +92,9 @@ class RayBackend:
                     ray.cancel(r)
                 except Exception:  # noqa: BLE001
                     pass
-            raise HalfCarTimeoutError(f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)") from None
+            raise HalfCarTimeoutError(
+                f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)"
+            ) from None
         except ray.exceptions.RayTaskError as e:
             cause = getattr(e, "cause", None) or e
             raise HalfCarError(f"an actor failed on {what}: {cause}") from cause

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field, replace
-from typing import Any, Protocol, Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -413,12 +414,16 @@ class EnvPool:
     """``HalfCarVectorEnv`` sessions of one config on one private ``halfcar-env serve``, one
     session per batch size (a generation, the finalists), opened on first use."""
 
-    def __init__(self, config: dict[str, Any], binary: str | None = None, timeout: float = 30.0) -> None:
+    def __init__(
+        self, config: dict[str, Any], binary: str | None = None, timeout: float = 30.0, spin: float = 0.002
+    ) -> None:
         from ._server import EmbeddedServer
 
         self.config = config
         self.timeout = timeout
-        self.server = EmbeddedServer(1 << 20, binary=binary, max_sessions=8)
+        self.spin = spin
+        spin_us = ("--spin-us", str(int(round(spin * 1e6))))
+        self.server = EmbeddedServer(1 << 20, binary=binary, max_sessions=8, extra_args=spin_us)
         self.envs: dict[int, Any] = {}
 
     def get(self, n: int) -> Any:
@@ -430,7 +435,9 @@ class EnvPool:
                 for e in self.envs.values():
                     e.close()
                 self.envs.clear()
-            env = HalfCarVectorEnv(n, config=self.config, server=self.server.name, copy=False, timeout=self.timeout)
+            env = HalfCarVectorEnv(
+                n, config=self.config, server=self.server.name, copy=False, timeout=self.timeout, spin=self.spin
+            )
             self.envs[n] = env
         return env
 
@@ -449,11 +456,14 @@ class Worker:
     (:mod:`halfcar_gym.distributed`) and of the single-process :class:`LocalBackend`.
 
     Stateless between calls (each carries the config, the network and the genes), so a restarted
-    actor needs no re-configuration; sessions and servers are opened on first use and kept."""
+    actor needs no re-configuration; sessions and servers are opened on first use and kept.
+    ``spin``: seconds the client and the server busy-poll for each other before blocking (see
+    :class:`~halfcar_gym.HalfCarVectorEnv`)."""
 
-    def __init__(self, binary: str | None = None, call_timeout: float = 30.0) -> None:
+    def __init__(self, binary: str | None = None, call_timeout: float = 30.0, spin: float = 0.002) -> None:
         self.binary = binary
         self.call_timeout = call_timeout
+        self.spin = spin
         self.pools: dict[str, EnvPool] = {}
 
     def pid(self) -> int:
@@ -474,7 +484,7 @@ class Worker:
                 for p in self.pools.values():
                     p.close()
                 self.pools.clear()
-            pool = EnvPool(config, self.binary, timeout=self.call_timeout)
+            pool = EnvPool(config, self.binary, timeout=self.call_timeout, spin=self.spin)
             self.pools[key] = pool
         return pool
 
@@ -512,7 +522,9 @@ class Worker:
 
         return self._retry(config, run)
 
-    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> tuple[list[float], float]:
+    def evaluate(
+        self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int
+    ) -> tuple[list[float], float]:
         """J̄ of each row of ``genes`` on ``roads`` roads from ``seed`` (``config`` has
         ``road.streams = roads``), and the seconds it took."""
         import time
@@ -554,7 +566,9 @@ def effective_config(config_file: str | None, sets: Sequence[str], binary: str |
         args += ["--config", str(config_file)]
     for s in sets:
         args += ["--set", s]
-    p = subprocess.run(args, capture_output=True, text=True, timeout=30, env={**os.environ, "RUST_BACKTRACE": "0"})
+    p = subprocess.run(
+        args, check=False, capture_output=True, text=True, timeout=30, env={**os.environ, "RUST_BACKTRACE": "0"}
+    )
     if p.returncode != 0:
         msg = p.stderr.strip().removeprefix("Error: ")
         raise ConfigError(msg or f"{args[0]} config failed with exit code {p.returncode}")
@@ -574,8 +588,8 @@ class Backend(Protocol):
 class LocalBackend:
     """Everything in this process, on one private server (the single-process reference)."""
 
-    def __init__(self, binary: str | None = None, batch: int = 64) -> None:
-        self.worker = Worker(binary)
+    def __init__(self, binary: str | None = None, batch: int = 64, spin: float = 0.002) -> None:
+        self.worker = Worker(binary, spin=spin)
         self.batch = batch
 
     def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:
@@ -656,7 +670,9 @@ class GenerationResult:
     evaluations: int
 
 
-def generation(ga: Ga, preset: Preset, evaluator: Evaluator, seed: int, evaluations: int, clock: Any) -> GenerationResult:
+def generation(
+    ga: Ga, preset: Preset, evaluator: Evaluator, seed: int, evaluations: int, clock: Any
+) -> GenerationResult:
     """Evaluates ``ga``'s current generation, logs it and breeds the next (or, after the last,
     ranks the finalists on the validation roads and returns the champion), as ``run_ga``."""
     g = ga.generation

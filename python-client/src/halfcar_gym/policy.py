@@ -18,9 +18,10 @@ import json
 import os
 import struct
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -137,7 +138,9 @@ class Arch:
         genes ``(P, genes)`` (float64, cast to float32 as Rust's ``as f32``)."""
         g = np.atleast_2d(np.asarray(genes, dtype=np.float64))
         if g.shape[1] != self.genes(obs_dim):
-            raise ValueError(f"genes have {g.shape[1]} columns: expected {self.genes(obs_dim)} for {self.describe(obs_dim)}")
+            raise ValueError(
+                f"genes have {g.shape[1]} columns: expected {self.genes(obs_dim)} for {self.describe(obs_dim)}"
+            )
         out = []
         if self.kind == "linear_gain":
             p = np.zeros((g.shape[0], num_params([obs_dim, 2])), dtype=_F32)
@@ -189,7 +192,9 @@ class Net:
         return "-".join(str(n) for n in self.layers)
 
 
-def _forward(layers: Sequence[int], hidden: str, output: str, weights: Sequence[tuple[np.ndarray, np.ndarray]], x: np.ndarray) -> np.ndarray:
+def _forward(
+    layers: Sequence[int], hidden: str, output: str, weights: Sequence[tuple[np.ndarray, np.ndarray]], x: np.ndarray
+) -> np.ndarray:
     """Forward pass over N cars, feature-major: inputs ``x (ni, N)`` → ``(no, N)``. ``weights``
     per layer: ``W (ni, no, N or 1)`` (input ``i``'s weight into neuron ``o`` for each car) and
     ``b (no, N or 1)``. Per neuron and car: the bias, then ``+= w_i * x_i`` in input order, then
@@ -214,7 +219,9 @@ def _forward(layers: Sequence[int], hidden: str, output: str, weights: Sequence[
     return a
 
 
-def forward_loop(layers: Sequence[int], hidden: str, output: str, weights: Sequence[tuple[np.ndarray, np.ndarray]], x: np.ndarray) -> np.ndarray:
+def forward_loop(
+    layers: Sequence[int], hidden: str, output: str, weights: Sequence[tuple[np.ndarray, np.ndarray]], x: np.ndarray
+) -> np.ndarray:
     """:func:`_forward` written as the Rust loop, one input at a time (the tests' reference)."""
     a = x
     nl = len(layers) - 1
@@ -238,7 +245,9 @@ def layer_weights(layers: Sequence[int], params: np.ndarray, repeat: int = 1) ->
         w = params[:, off : off + ni * no].reshape(-1, no, ni).transpose(2, 1, 0)
         b = params[:, off + ni * no : off + ni * no + no].T
         off += ni * no + no
-        out.append((np.ascontiguousarray(np.repeat(w, repeat, axis=2)), np.ascontiguousarray(np.repeat(b, repeat, axis=1))))
+        out.append(
+            (np.ascontiguousarray(np.repeat(w, repeat, axis=2)), np.ascontiguousarray(np.repeat(b, repeat, axis=1)))
+        )
     return out
 
 
@@ -364,7 +373,9 @@ class _Reader:
 
     def take(self, n: int) -> memoryview:
         if self.i + n > len(self.d):
-            raise ValueError(f"{self.path} is not a halfcar policy file (policy.bin from `halfcar-train train`): truncated")
+            raise ValueError(
+                f"{self.path} is not a halfcar policy file (policy.bin from `halfcar-train train`): truncated"
+            )
         v = self.d[self.i : self.i + n]
         self.i += n
         return v

@@ -24,8 +24,9 @@ import math
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -71,7 +72,10 @@ class _Progress:
         pct = 100 * (row.generation + 1) // self.total
         if pct // 10 != self.last // 10 or row.generation + 1 == self.total:
             self.last = pct
-            print(f"GA {row.generation + 1}/{self.total} ({pct} %): best J {row.best_j:.4f}, mean J {row.mean_j:.4f}, {row.wall_s:.1f} s", file=sys.stderr)
+            print(
+                f"GA {row.generation + 1}/{self.total} ({pct} %): best J {row.best_j:.4f}, mean J {row.mean_j:.4f}, {row.wall_s:.1f} s",
+                file=sys.stderr,
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -89,7 +93,9 @@ def _write_ray_log(out: Path, timings: Sequence[tuple[float, float, int]], steps
     write_atomic(out / "ray.csv", s.encode())
 
 
-def _rust_score(train_bin: str | None, policy: str, config_file: str | None, sets: Sequence[str], cars: int, seed: int) -> float | None:
+def _rust_score(
+    train_bin: str | None, policy: str, config_file: str | None, sets: Sequence[str], cars: int, seed: int
+) -> float | None:
     """J̄ of a Rust baseline (``lqr``, ``preview-lqr``) on the held-out roads, by
     ``halfcar-train evaluate``; ``None`` when the binary is missing or the design fails."""
     if train_bin is None:
@@ -128,7 +134,9 @@ def run(
     if resume:
         ck = json.loads((out / "checkpoint.json").read_text())
         if ck.get("format") != CHECKPOINT_FORMAT:
-            raise HalfCarError(f"{out / 'checkpoint.json'}: checkpoint format {ck.get('format')} (expected {CHECKPOINT_FORMAT})")
+            raise HalfCarError(
+                f"{out / 'checkpoint.json'}: checkpoint format {ck.get('format')} (expected {CHECKPOINT_FORMAT})"
+            )
         preset = Preset.from_json(ck["spec"]["preset"])
         seed, config_file, sets = ck["spec"]["seed"], ck["spec"]["config_file"], ck["spec"]["sets"]
         base = ck["spec"]["config"]
@@ -188,9 +196,16 @@ def run(
 
     train_bin = find_train_binary()
     obs_sets = [*sets, f'observation="{preset.observation}"']
-    scores = [Score("passive", "-", passive_j), Score("LQR", "full", _rust_score(train_bin, "lqr", config_file, obs_sets, cars, hs))]
+    scores = [
+        Score("passive", "-", passive_j),
+        Score("LQR", "full", _rust_score(train_bin, "lqr", config_file, obs_sets, cars, hs)),
+    ]
     if base["road"]["rear"] == "delayed":
-        scores.append(Score("preview-LQR", "preview_state", _rust_score(train_bin, "preview-lqr", config_file, obs_sets, cars, hs)))
+        scores.append(
+            Score(
+                "preview-LQR", "preview_state", _rust_score(train_bin, "preview-lqr", config_file, obs_sets, cars, hs)
+            )
+        )
     name = f"GA {preset.name} ({preset.arch.describe(od)})"
     scores.append(Score(name, preset.observation, champ_j))
     espec = backend.spec(ecfg)
@@ -215,16 +230,38 @@ def run(
     wall = wall0 + time.perf_counter() - t0
     ck["wall_s"] = wall
     write_atomic(out / "checkpoint.json", json.dumps(ck).encode())
-    summary = {"interrupted": False, "log": rows, "scores": scores, "heldout_j": champ_j, "champion": champion, "evaluations": evaluations, "wall_s": wall}
+    summary = {
+        "interrupted": False,
+        "log": rows,
+        "scores": scores,
+        "heldout_j": champ_j,
+        "champion": champion,
+        "evaluations": evaluations,
+        "wall_s": wall,
+    }
     if report and train_bin is not None:
-        args = [train_bin, "report", "--policy", str(out / "policy.bin"), "--seed", str(hs), "--run", str(out), "--out", str(out / "report"), "-q"]
+        args = [
+            train_bin,
+            "report",
+            "--policy",
+            str(out / "policy.bin"),
+            "--seed",
+            str(hs),
+            "--run",
+            str(out),
+            "--out",
+            str(out / "report"),
+            "-q",
+        ]
         if config_file:
             args += ["--config", config_file]
         for s in obs_sets:
             args += ["--set", s]
         p = subprocess.run(args, capture_output=True, text=True, timeout=3600)
         if p.returncode != 0:
-            raise HalfCarError(f"training finished and policy.bin is saved, but the report failed: {p.stderr.strip()[-2000:]}")
+            raise HalfCarError(
+                f"training finished and policy.bin is saved, but the report failed: {p.stderr.strip()[-2000:]}"
+            )
         summary["report"] = str(out / "report" / "report.md")
     return summary
 
@@ -251,11 +288,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="GA neuroevolution of a suspension controller with the population evaluated on Ray actors "
         "(the same run and output folder as `halfcar-train train`).",
     )
-    ap.add_argument("--address", default="auto", help="Ray cluster address (`auto`: the running cluster, else a new local one; `local`: no Ray, this process)")
+    ap.add_argument(
+        "--address",
+        default="auto",
+        help="Ray cluster address (`auto`: the running cluster, else a new local one; `local`: no Ray, this process)",
+    )
     ap.add_argument("--actors", type=int, help="Ray actors, one env server each (default: the cluster's CPUs)")
     ap.add_argument("--preset", default="neuro", choices=["neuro", "paper"], help="GA preset (as halfcar-train train)")
     ap.add_argument("--config", help="TOML config file")
-    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="config override (a TOML value), repeatable; observation=... replaces the preset's")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="config override (a TOML value), repeatable; observation=... replaces the preset's",
+    )
     ap.add_argument("--seed", type=int, default=0, help="run seed: same seed, same champion")
     ap.add_argument("--out", type=Path, help="output folder (default runs/ray-neuro-<preset>-seed<S>)")
     ap.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its checkpoint.json")
@@ -263,8 +310,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--generations", type=int)
     ap.add_argument("--roads", type=int, help="roads per individual and generation")
     ap.add_argument("--train-duration", type=float, help="training episode, s")
-    ap.add_argument("--binary", help="path of halfcar-env on every node (default: HALFCAR_ENV_BIN, PATH, the workspace's target/)")
-    ap.add_argument("--timeout", type=float, default=600.0, help="seconds a generation may take before the driver gives up")
+    ap.add_argument(
+        "--binary", help="path of halfcar-env on every node (default: HALFCAR_ENV_BIN, PATH, the workspace's target/)"
+    )
+    ap.add_argument(
+        "--timeout", type=float, default=600.0, help="seconds a generation may take before the driver gives up"
+    )
+    ap.add_argument(
+        "--spin",
+        type=float,
+        help="seconds an actor and its server busy-poll before blocking (default: 0 on Ray, 0.002 with --address local)",
+    )
     ap.add_argument("--no-report", action="store_true", help="skip `halfcar-train report`")
     ap.add_argument("-q", "--quiet", action="store_true")
     a = ap.parse_args(argv)
@@ -285,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     started_ray = False
     try:
         if a.address == "local":
-            backend = LocalBackend(a.binary)
+            backend = LocalBackend(a.binary, spin=0.002 if a.spin is None else a.spin)
         else:
             import ray
 
@@ -298,13 +354,23 @@ def main(argv: Sequence[str] | None = None) -> int:
                     raise
                 ray.init(log_to_driver=False)  # no cluster running: a local one on this machine
             started_ray = True
-            backend = RayBackend(a.actors, binary=a.binary, timeout=a.timeout)
+            backend = RayBackend(a.actors, binary=a.binary, timeout=a.timeout, spin=0.0 if a.spin is None else a.spin)
         try:
             if not a.resume:
                 explicit = [s for s in a.set if s.strip().startswith("observation")]
                 if explicit:
                     preset.observation = backend.config(a.config, a.set)["observation"]
-            s = run(backend, preset, seed=a.seed, out=out, config_file=a.config, sets=a.set, resume=a.resume is not None, quiet=a.quiet, report=not a.no_report)
+            s = run(
+                backend,
+                preset,
+                seed=a.seed,
+                out=out,
+                config_file=a.config,
+                sets=a.set,
+                resume=a.resume is not None,
+                quiet=a.quiet,
+                report=not a.no_report,
+            )
             print(format_summary(s, out), end="")
         finally:
             backend.close()

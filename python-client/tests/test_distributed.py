@@ -162,6 +162,24 @@ def test_python_run_equals_halfcar_train_train(rust_run: Path, python_run: Path)
     assert (python_run / "report" / "report.md").is_file() and (python_run / "report" / "convergence.png").is_file()
 
 
+def test_paper_preset_equals_halfcar_train_too(tmp_path: Path) -> None:
+    """The paper's binary GA (12-bit genes, single-point crossover, bit flips, roulette, one
+    elite) on two 1-10-3-1 networks: same log and champion as the Rust trainer."""
+    args = ["--preset", "paper", "--generations", "3", "--population", "10", *SETS, "--no-report", "-q"]
+    rust, py = tmp_path / "rust", tmp_path / "py"
+    subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
+    subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", *args, "--out", str(py)],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    assert log_without_wall(py / "log.csv") == log_without_wall(rust / "log.csv")
+    a, b = PolicyFile.read(rust), PolicyFile.read(py)
+    assert [n.layers for n in b.nets] == [[1, 10, 3, 1], [1, 10, 3, 1]] and [n.outputs for n in b.nets] == [[0], [1]]
+    assert all(np.array_equal(x.params, y.params) for x, y in zip(a.nets, b.nets)) and a.heldout_j == b.heldout_j
+
+
 def test_policy_files_cross_languages(rust_run: Path, python_run: Path) -> None:
     raw = (rust_run / "policy.bin").read_bytes()
     assert PolicyFile.from_bytes(raw).to_bytes() == raw  # the codec is the Rust serde layout

@@ -132,7 +132,10 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     if resume:
-        ck = json.loads((out / "checkpoint.json").read_text())
+        try:
+            ck = json.loads((out / "checkpoint.json").read_text())
+        except (OSError, ValueError) as e:
+            raise HalfCarError(f"cannot resume: no readable checkpoint at {out / 'checkpoint.json'} ({e})") from e
         if ck.get("format") != CHECKPOINT_FORMAT:
             raise HalfCarError(
                 f"{out / 'checkpoint.json'}: checkpoint format {ck.get('format')} (expected {CHECKPOINT_FORMAT})"
@@ -374,7 +377,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_summary(s, out), end="")
         finally:
             backend.close()
-    except (HalfCarError, ValueError) as e:
+    except (HalfCarError, ValueError, ConnectionError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     finally:

@@ -11,7 +11,7 @@
 //! | `paper` | body acceleration z̈_b (m/s²) |
 //! | `sensors` | z̈_b (m/s²), θ̈ (rad/s²), z̈_p (m/s²), d_f, d_r (m), ḋ_f, ḋ_r (m/s), front/rear body-corner velocity ż_b ± (a, b) θ̇ (m/s) |
 //! | `full` | the 12 states `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur, q_f, q_r]` (SI) |
-//! | `preview` | `sensors`, then `road_ahead_0..K−1`: the road the front wheel meets in `i·P/K` s (P = `road.preview`; `road_ahead_0` = q_f), then `road_rear_0..K−1`: the road the rear wheel meets in `i·(L/V)/K` s (`road_rear_0` = q_r); K = `road.preview_samples`, m |
+//! | `preview` | `sensors`, then `road_ahead_0..K−1`: the road the front wheel meets in `i·P/K` s (P = `road.preview`; `road_ahead_0` = q_f; in `(i/K)²·P` s with `road.preview_spacing = "quadratic"`), then `road_rear_0..K−1`: the road the rear wheel meets in `i·(L/V)/K` s (`road_rear_0` = q_r); K = `road.preview_samples`, m |
 //! | `preview_state` | the 10 mechanical states, then `road_0..`: every front-road sample from the look-ahead horizon (`road_0`) back to the one behind the rear wheel, one per physics step, m |
 //!
 //! Road channels are scaled by the road's stationary RMS; samples between two physics steps are
@@ -342,7 +342,7 @@ fn road_taps(config: &Config) -> Vec<Tap> {
     let d = delay.0 as f64 + delay.1;
     match config.observation {
         ObservationPreset::Preview => (0..k)
-            .map(|i| Tap::at(lead as f64 * (1.0 - i as f64 / k as f64)))
+            .map(|i| Tap::at(lead as f64 * (1.0 - config.road.preview_spacing.fraction(i, k))))
             .chain((0..k).map(|i| Tap::at(lead as f64 + d * (k - i) as f64 / k as f64)))
             .collect(),
         // the last sample only feeds the rear wheel's interpolation

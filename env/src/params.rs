@@ -220,6 +220,30 @@ pub enum RearRoad {
     Delayed,
 }
 
+/// Where the `preview` observation's look-ahead samples sit over the look-ahead P.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PreviewSpacing {
+    /// `road_ahead_i` is the road met in `i·P/K` s (default).
+    #[default]
+    Uniform,
+    /// `road_ahead_i` is the road met in `(i/K)²·P` s: dense near the wheel, where an optimal
+    /// preview controller's gains on the road ahead are largest (they decay with the closed-loop
+    /// time constants), sparse far ahead.
+    Quadratic,
+}
+
+impl PreviewSpacing {
+    /// Fraction of the look-ahead of sample `i` of `k`.
+    pub fn fraction(self, i: usize, k: usize) -> f64 {
+        let f = i as f64 / k as f64;
+        match self {
+            PreviewSpacing::Uniform => f,
+            PreviewSpacing::Quadratic => f * f,
+        }
+    }
+}
+
 /// Road input (MODEL.md §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -244,6 +268,10 @@ pub struct RoadParams {
     /// K, the road samples per group of the `preview` observation (1 to 64): K over the
     /// look-ahead and K over the wheelbase.
     pub preview_samples: u32,
+    /// `uniform` (default) or `quadratic` spacing of the K look-ahead samples. Not written to
+    /// the config JSON when uniform.
+    #[serde(skip_serializing_if = "is_uniform")]
+    pub preview_spacing: PreviewSpacing,
     /// Distinct random roads in a batch: car `i` of a batch reset with seed `s` drives stream
     /// `s + (i mod streams)`, so a batch of `P·K` cars holds P controllers on the same K roads
     /// (common random numbers, as the GA evaluates a generation). 0 (default): every car its own
@@ -254,6 +282,10 @@ pub struct RoadParams {
 
 fn is_zero(v: &u64) -> bool {
     *v == 0
+}
+
+fn is_uniform(v: &PreviewSpacing) -> bool {
+    *v == PreviewSpacing::Uniform
 }
 
 impl Default for RoadParams {
@@ -267,6 +299,7 @@ impl Default for RoadParams {
             n00: 0.011,
             preview: 0.0,
             preview_samples: 8,
+            preview_spacing: PreviewSpacing::Uniform,
             streams: 0,
         }
     }

@@ -163,3 +163,38 @@ fn preview_needs_a_delayed_road_and_a_bounded_history() {
     let e = err(&["road.rear=delayed", "road.preview=1", "sim.dt=2e-5", "sim.warmup=0"]);
     assert!(e.contains("road.preview") && e.contains("steps"), "{e}");
 }
+
+#[test]
+fn quadratic_spacing_puts_the_look_ahead_samples_at_i_squared() {
+    let mut c = config(ObservationPreset::Preview, 0.5);
+    c.road.preview_samples = 5;
+    c.road.preview_spacing = halfcar_env::params::PreviewSpacing::Quadratic;
+    let scale = BatchEnv::new(c.clone(), 1).unwrap().spec().obs_scales[9];
+    let r = run(c, 3, 2500);
+    let od = r.od;
+    // (i/5)² · 500 steps: 0, 20, 80, 180, 320 (whole steps, so no interpolation)
+    let ahead = [0usize, 20, 80, 180, 320];
+    let mut checked = 0;
+    for k in 0..r.obs.len() {
+        for i in 0..3 {
+            let row = &r.obs[k][i * od..(i + 1) * od];
+            for (j, &s) in ahead.iter().enumerate() {
+                let later = k + s;
+                if later < r.obs.len() && r.episode[later][i] == r.episode[k][i] {
+                    assert_eq!(row[9 + j], scaled(r.road[later][i].0, scale), "road_ahead_{j} step {k}");
+                    checked += 1;
+                }
+            }
+            // the wheelbase samples do not move: road_rear_0 is still q_r
+            assert_eq!(row[9 + 5], scaled(r.road[k][i].1, scale));
+        }
+    }
+    assert!(checked > 20_000, "{checked}");
+    // the default is not written to the config JSON, quadratic is
+    let mut c = Config::default();
+    assert!(!c.to_json().contains("preview_spacing"));
+    c.road.preview_spacing = halfcar_env::params::PreviewSpacing::Quadratic;
+    assert!(c.to_json().contains("\"preview_spacing\":\"quadratic\""));
+    let e = Config::load(None, &["road.preview_spacing=cubic".into()]).unwrap_err().to_string();
+    assert!(e.contains("preview_spacing") || e.contains("uniform"), "{e}");
+}

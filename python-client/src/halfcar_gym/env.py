@@ -104,7 +104,9 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
 
     Each car is MODEL.md's 5-DOF half car with a passenger seat on its own ISO 8608 random road;
     car ``i`` of a batch reset with seed ``s`` uses the random stream ``s + i`` (so car ``i`` equals
-    a :class:`HalfCarEnv` reset with seed ``s + i``).
+    a :class:`HalfCarEnv` reset with seed ``s + i``); with ``config={"road": {"streams": K}}`` it
+    uses ``s + i mod K``, so a batch of P·K cars holds P controllers on the same K roads (common
+    random numbers, what :mod:`halfcar_gym.distributed` evaluates a population on).
 
     **Observation** (float32 ``Box(-inf, inf, (num_envs, obs_dim))``): each channel divided by its
     passive RMS, so values are O(1); physical value = ``obs * obs_scales``. Presets: ``paper``

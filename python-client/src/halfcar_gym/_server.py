@@ -64,35 +64,32 @@ def _candidates(name: str = "halfcar-env") -> list[Path]:
     return out
 
 
+def _locate(name: str, env_var: str) -> str | None:
+    """``$ENV_VAR``, then ``NAME`` on ``PATH``, then the newest of the workspace's target dirs."""
+    env = os.environ.get(env_var)
+    if env:
+        if os.path.isfile(env) and os.access(env, os.X_OK):
+            return env
+        raise BinaryNotFoundError(f"{env_var}={env!r} is not an executable file")
+    on_path = shutil.which(name)
+    if on_path:
+        return on_path
+    found = [p for p in _candidates(name) if p.is_file() and os.access(p, os.X_OK)]
+    return str(max(found, key=lambda p: p.stat().st_mtime)) if found else None
+
+
 def find_train_binary() -> str | None:
     """``$HALFCAR_TRAIN_BIN``, ``halfcar-train`` on ``PATH`` or in the workspace's target dir,
     else ``None`` (the Ray driver then skips what only the Rust trainer computes: the LQR
     baselines and the report)."""
-    env = os.environ.get("HALFCAR_TRAIN_BIN")
-    if env:
-        if os.path.isfile(env) and os.access(env, os.X_OK):
-            return env
-        raise BinaryNotFoundError(f"HALFCAR_TRAIN_BIN={env!r} is not an executable file")
-    on_path = shutil.which("halfcar-train")
-    if on_path:
-        return on_path
-    found = [p for p in _candidates("halfcar-train") if p.is_file() and os.access(p, os.X_OK)]
-    return str(max(found, key=lambda p: p.stat().st_mtime)) if found else None
+    return _locate("halfcar-train", "HALFCAR_TRAIN_BIN")
 
 
 def find_binary() -> str:
     """``$HALFCAR_ENV_BIN``, then ``halfcar-env`` on ``PATH``, then the workspace's target dir."""
-    env = os.environ.get("HALFCAR_ENV_BIN")
-    if env:
-        if os.path.isfile(env) and os.access(env, os.X_OK):
-            return env
-        raise BinaryNotFoundError(f"HALFCAR_ENV_BIN={env!r} is not an executable file")
-    on_path = shutil.which("halfcar-env")
-    if on_path:
-        return on_path
-    found = [p for p in _candidates() if p.is_file() and os.access(p, os.X_OK)]
+    found = _locate("halfcar-env", "HALFCAR_ENV_BIN")
     if found:
-        return str(max(found, key=lambda p: p.stat().st_mtime))
+        return found
     raise BinaryNotFoundError(
         "cannot find the `halfcar-env` executable needed for an embedded server: set HALFCAR_ENV_BIN, "
         "put it on PATH, or build it in the workspace with `cargo build -p halfcar-env` "

@@ -1,7 +1,7 @@
 """Population evaluation on Ray actors (``pip install 'halfcar-gym[ray]'``).
 
 Each actor is a :class:`halfcar_gym.neuro.Worker`: a private ``halfcar-env serve`` process on
-its node and one :class:`~halfcar_gym.HalfCarVectorEnv` session per batch size on it. A
+its node and one :class:`~halfcar_gym.HalfCarVectorEnv` session per config and batch size on it. A
 generation is cut into contiguous chunks of individuals, one per actor; every chunk is a batch of
 ``individuals × K`` cars with ``road.streams = K``, so every individual drives the same K roads
 (common random numbers) wherever it runs. A car's trajectory does not depend on its batch, and
@@ -125,7 +125,7 @@ class RayBackend:
         return self._get([a.pid.remote() for a in self.actors], "the actors' pids")
 
     def server_pids(self) -> list[list[int]]:
-        """Per actor, the process ids of its ``halfcar-env serve`` children."""
+        """Per actor, the process id of its ``halfcar-env serve`` (a list: empty before its first call)."""
         return self._get([a.server_pids.remote() for a in self.actors], "the servers' pids")
 
     def close(self) -> None:

@@ -411,34 +411,38 @@ def population_j(env: Any, arch: Arch, genes: np.ndarray, roads: int, seed: int)
 
 
 class EnvPool:
-    """``HalfCarVectorEnv`` sessions of one config on one private ``halfcar-env serve``, one
-    session per batch size (a generation, the finalists), opened on first use."""
+    """One private ``halfcar-env serve`` and ``HalfCarVectorEnv`` sessions on it, one per
+    (config, batch size): the training generation, the finalists, the held-out cars."""
 
-    def __init__(
-        self, config: dict[str, Any], binary: str | None = None, timeout: float = 30.0, spin: float = 0.002
-    ) -> None:
+    #: sessions kept open at once (the server is started with room for them)
+    MAX_SESSIONS = 6
+
+    def __init__(self, binary: str | None = None, timeout: float = 30.0, spin: float = 0.002) -> None:
         from ._server import EmbeddedServer
 
-        self.config = config
         self.timeout = timeout
         self.spin = spin
         spin_us = ("--spin-us", str(int(round(spin * 1e6))))
-        self.server = EmbeddedServer(1 << 20, binary=binary, max_sessions=8, extra_args=spin_us)
-        self.envs: dict[int, Any] = {}
+        self.server = EmbeddedServer(1 << 20, binary=binary, max_sessions=self.MAX_SESSIONS + 2, extra_args=spin_us)
+        self.envs: dict[tuple[str, int], Any] = {}
 
-    def get(self, n: int) -> Any:
+    def get(self, config: dict[str, Any], n: int) -> Any:
+        """The session of ``n`` cars with ``config`` (opened on first use)."""
+        import json
+
         from .env import HalfCarVectorEnv
 
-        env = self.envs.get(n)
+        key = (json.dumps(config, sort_keys=True), n)
+        env = self.envs.get(key)
         if env is None:
-            if len(self.envs) >= 6:  # keep within the server's sessions
+            if len(self.envs) >= self.MAX_SESSIONS:
                 for e in self.envs.values():
                     e.close()
                 self.envs.clear()
             env = HalfCarVectorEnv(
-                n, config=self.config, server=self.server.name, copy=False, timeout=self.timeout, spin=self.spin
+                n, config=config, server=self.server.name, copy=False, timeout=self.timeout, spin=self.spin
             )
-            self.envs[n] = env
+            self.envs[key] = env
         return env
 
     def close(self) -> None:
@@ -456,7 +460,7 @@ class Worker:
     (:mod:`halfcar_gym.distributed`) and of the single-process :class:`LocalBackend`.
 
     Stateless between calls (each carries the config, the network and the genes), so a restarted
-    actor needs no re-configuration; sessions and servers are opened on first use and kept.
+    actor needs no re-configuration; the server and its sessions are opened on first use and kept.
     ``spin``: seconds the client and the server busy-poll for each other before blocking (see
     :class:`~halfcar_gym.HalfCarVectorEnv`)."""
 
@@ -464,7 +468,7 @@ class Worker:
         self.binary = binary
         self.call_timeout = call_timeout
         self.spin = spin
-        self.pools: dict[str, EnvPool] = {}
+        self.pool: EnvPool | None = None
 
     def pid(self) -> int:
         import os
@@ -472,36 +476,24 @@ class Worker:
         return os.getpid()
 
     def server_pids(self) -> list[int]:
-        return [p.server.pid for p in self.pools.values()]
+        """The pid of this worker's ``halfcar-env serve`` (empty before the first call)."""
+        return [] if self.pool is None else [self.pool.server.pid]
 
-    def _pool(self, config: dict[str, Any]) -> EnvPool:
-        import json
-
-        key = json.dumps(config, sort_keys=True)
-        pool = self.pools.get(key)
-        if pool is None:
-            if len(self.pools) >= 2:  # the training and the held-out configs: drop older ones
-                for p in self.pools.values():
-                    p.close()
-                self.pools.clear()
-            pool = EnvPool(config, self.binary, timeout=self.call_timeout, spin=self.spin)
-            self.pools[key] = pool
-        return pool
-
-    def _retry(self, config: dict[str, Any], fn: Any) -> Any:
+    def _retry(self, fn: Any) -> Any:
         """Runs ``fn(pool)``; when the server died meanwhile, starts a new one and runs it again
         (an episode starts from a reset, so the result is the same)."""
         from .errors import HalfCarTimeoutError, ServerGoneError
 
         for attempt in range(3):
-            pool = self._pool(config)
+            if self.pool is None:
+                self.pool = EnvPool(self.binary, timeout=self.call_timeout, spin=self.spin)
             try:
-                return fn(pool)
+                return fn(self.pool)
             except (ServerGoneError, HalfCarTimeoutError):
                 if attempt == 2:
                     raise
-                pool.close()
-                self.pools = {k: p for k, p in self.pools.items() if p is not pool}
+                self.pool.close()
+                self.pool = None
         raise AssertionError("unreachable")
 
     def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:
@@ -512,7 +504,7 @@ class Worker:
         """Observation names and scales, control period and episode steps of ``config``."""
 
         def run(pool: EnvPool) -> dict[str, Any]:
-            env = pool.get(1)
+            env = pool.get(config, 1)
             return {
                 "obs_names": list(env.obs_names),
                 "obs_scales": env.obs_scales.tolist(),
@@ -520,7 +512,7 @@ class Worker:
                 "max_episode_steps": env.max_episode_steps,
             }
 
-        return self._retry(config, run)
+        return self._retry(run)
 
     def evaluate(
         self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int
@@ -531,7 +523,7 @@ class Worker:
 
         t0 = time.perf_counter()
         genes = np.asarray(genes, dtype=np.float64)
-        js = self._retry(config, lambda pool: population_j(pool.get(len(genes) * roads), arch, genes, roads, seed))
+        js = self._retry(lambda pool: population_j(pool.get(config, len(genes) * roads), arch, genes, roads, seed))
         return js, time.perf_counter() - t0
 
     def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]:
@@ -539,16 +531,16 @@ class Worker:
         stream seed + i)."""
 
         def run(pool: EnvPool) -> list[float]:
-            env = pool.get(cars)
+            env = pool.get(config, cars)
             pop = Population(arch, env.single_observation_space.shape[0], np.asarray(genes, dtype=np.float64)[None])
             return run_episode(env, pop.act, seed).tolist()
 
-        return self._retry(config, run)
+        return self._retry(run)
 
     def close(self) -> None:
-        for p in self.pools.values():
-            p.close()
-        self.pools.clear()
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
 
 
 def effective_config(config_file: str | None, sets: Sequence[str], binary: str | None = None) -> dict[str, Any]:

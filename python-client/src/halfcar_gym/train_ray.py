@@ -114,6 +114,18 @@ def _rust_score(
     return float(json.loads(p.stdout)["J"])
 
 
+def _names_observation(config_file: str | None, sets: Sequence[str]) -> bool:
+    """Whether ``--set observation=...`` or the config file names the observation (then it
+    replaces the preset's, as in ``halfcar-train train``)."""
+    if any(s.strip().startswith("observation") for s in sets):
+        return True
+    try:
+        text = Path(config_file).read_text() if config_file else ""
+    except OSError:
+        return False
+    return any(line.strip().startswith("observation") for line in text.splitlines())
+
+
 def run(
     backend: Backend,
     preset: Preset,
@@ -145,7 +157,10 @@ def run(
         base = ck["spec"]["config"]
     else:
         base = backend.config(config_file, sets)
-        base["observation"] = preset.observation
+        if _names_observation(config_file, sets):
+            preset.observation = base["observation"]  # replaces the preset's, as halfcar-train does
+        else:
+            base["observation"] = preset.observation
     preset.validate()
     tcfg = preset.train_config(base)
     ecfg = preset.eval_config(base)
@@ -359,10 +374,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             started_ray = True
             backend = RayBackend(a.actors, binary=a.binary, timeout=a.timeout, spin=0.0 if a.spin is None else a.spin)
         try:
-            if not a.resume:
-                explicit = [s for s in a.set if s.strip().startswith("observation")]
-                if explicit:
-                    preset.observation = backend.config(a.config, a.set)["observation"]
             s = run(
                 backend,
                 preset,

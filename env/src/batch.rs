@@ -12,10 +12,11 @@
 //! | `sensors` | z̈_b (m/s²), θ̈ (rad/s²), z̈_p (m/s²), d_f, d_r (m), ḋ_f, ḋ_r (m/s), front/rear body-corner velocity ż_b ± (a, b) θ̇ (m/s) |
 //! | `full` | the 12 states `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur, q_f, q_r]` (SI) |
 //! | `preview` | `sensors`, then `road_ahead_0..K−1`: the road the front wheel meets in `i·P/K` s (P = `road.preview`; `road_ahead_0` = q_f; in `(i/K)²·P` s with `road.preview_spacing = "quadratic"`), then `road_rear_0..K−1`: the road the rear wheel meets in `i·(L/V)/K` s (`road_rear_0` = q_r); K = `road.preview_samples`, m |
+//! | `full_preview` | the 10 mechanical states `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur]`, then the 2K road channels of `preview` |
 //! | `preview_state` | the 10 mechanical states, then `road_0..`: every front-road sample from the look-ahead horizon (`road_0`) back to the one behind the rear wheel, one per physics step, m |
 //!
 //! Road channels are scaled by the road's stationary RMS; samples between two physics steps are
-//! interpolated linearly, like the delayed rear road. Both preview presets need
+//! interpolated linearly, like the delayed rear road. The preview presets need
 //! `road.rear = "delayed"`; with `road.preview = 0` the `road_ahead_i` all equal q_f.
 //!
 //! The physical value is `obs × scale` ([`EnvSpec::obs_scales`]); accelerations are those at the
@@ -332,8 +333,9 @@ impl Tap {
     }
 }
 
-/// The road channels of a preset, as history taps: for `preview` the K look-ahead then the K
-/// wheelbase samples, for `preview_state` every stored sample; empty for the other presets.
+/// The road channels of a preset, as history taps: for `preview` and `full_preview` the K
+/// look-ahead then the K wheelbase samples, for `preview_state` every stored sample; empty for the
+/// other presets.
 fn road_taps(config: &Config) -> Vec<Tap> {
     let dt = config.sim.dt;
     let delay = rear_delay_steps(config.vehicle.wheelbase(), config.road.speed, dt);
@@ -341,7 +343,7 @@ fn road_taps(config: &Config) -> Vec<Tap> {
     let k = config.road.preview_samples as usize;
     let d = delay.0 as f64 + delay.1;
     match config.observation {
-        ObservationPreset::Preview => (0..k)
+        ObservationPreset::Preview | ObservationPreset::FullPreview => (0..k)
             .map(|i| Tap::at(lead as f64 * (1.0 - config.road.preview_spacing.fraction(i, k))))
             .chain((0..k).map(|i| Tap::at(lead as f64 + d * (k - i) as f64 / k as f64)))
             .collect(),
@@ -396,10 +398,14 @@ pub fn observation_channels(config: &Config) -> (Vec<String>, Vec<f64>) {
         ObservationPreset::Full => {
             (STATE_NAMES.iter().map(|s| s.to_string()).collect(), (0..12).map(|i| p[(i, i)].sqrt()).collect())
         }
-        ObservationPreset::Preview => {
-            let mut c = config.clone();
-            c.observation = ObservationPreset::Sensors;
-            let (mut names, mut scales) = observation_channels(&c);
+        ObservationPreset::Preview | ObservationPreset::FullPreview => {
+            let (mut names, mut scales): (Vec<String>, Vec<f64>) = if config.observation == ObservationPreset::Preview {
+                let mut c = config.clone();
+                c.observation = ObservationPreset::Sensors;
+                observation_channels(&c)
+            } else {
+                (STATE_NAMES[..10].iter().map(|s| s.to_string()).collect(), (0..10).map(|i| p[(i, i)].sqrt()).collect())
+            };
             let k = config.road.preview_samples as usize;
             names.extend((0..k).map(|i| format!("road_ahead_{i}")));
             names.extend((0..k).map(|i| format!("road_rear_{i}")));
@@ -612,7 +618,7 @@ fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, d: &Derived, newe
                 row[11] = (t.qr[l] * inv[11]) as f32;
             }
         }
-        ObservationPreset::Preview | ObservationPreset::PreviewState => {
+        ObservationPreset::Preview | ObservationPreset::PreviewState | ObservationPreset::FullPreview => {
             // the mechanical part first (the 9 sensors or the 10 states), then the road taps
             let head = if preset == ObservationPreset::Preview { 9 } else { 10 };
             for (l, row) in out.chunks_exact_mut(od).enumerate() {

@@ -435,6 +435,11 @@ pub enum ObservationPreset {
     /// sample from the look-ahead horizon back to the rear wheel (one per physics step); needs
     /// `road.rear = "delayed"` (the `preview-lqr` baseline uses it).
     PreviewState,
+    /// The 10 mechanical states + the 2K road samples of `preview`: what the preview LQR knows,
+    /// sampled as sparsely as `preview` (a controller reading `sensors` cannot see the tyre
+    /// deflection, the wheel's height over the road). Needs `road.rear = "delayed"`. Last in the
+    /// list: policy files store the preset by its position.
+    FullPreview,
 }
 
 /// Most physics steps the rear wheel may lag the front wheel on a delayed road (the history each
@@ -445,7 +450,8 @@ pub const MAX_DELAY_STEPS: f64 = 10_000.0;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// Observation preset: `paper`, `sensors` (default), `full`, `preview` or `preview_state`.
+    /// Observation preset: `paper`, `sensors` (default), `full`, `preview`, `preview_state` or
+    /// `full_preview`.
     pub observation: ObservationPreset,
     /// Vehicle.
     pub vehicle: VehicleParams,
@@ -765,8 +771,11 @@ impl Config {
                 allowed: "an integer in [1, 64]".into(),
             });
         }
-        let needs_track =
-            r.preview > 0.0 || matches!(self.observation, ObservationPreset::Preview | ObservationPreset::PreviewState);
+        let needs_track = r.preview > 0.0
+            || matches!(
+                self.observation,
+                ObservationPreset::Preview | ObservationPreset::PreviewState | ObservationPreset::FullPreview
+            );
         if needs_track && r.rear != RearRoad::Delayed {
             let key = if r.preview > 0.0 { "road.preview" } else { "observation" };
             let value = if r.preview > 0.0 { r.preview.to_string() } else { format!("{:?}", self.observation) };

@@ -154,8 +154,10 @@ fn preview_needs_a_delayed_road_and_a_bounded_history() {
     };
     let e = err(&["road.preview=0.2"]);
     assert!(e.contains("road.preview") && e.contains("delayed"), "{e}");
-    let e = err(&["observation=preview"]);
-    assert!(e.contains("observation") && e.contains("delayed"), "{e}");
+    for preset in ["preview", "preview_state", "full_preview"] {
+        let e = err(&[&format!("observation={preset}")]);
+        assert!(e.contains("observation") && e.contains("delayed"), "{preset}: {e}");
+    }
     let e = err(&["road.rear=delayed", "road.preview=1.5"]);
     assert!(e.contains("road.preview = 1.5") && e.contains("<= 1 s"), "{e}");
     let e = err(&["road.rear=delayed", "road.preview_samples=0"]);
@@ -197,4 +199,30 @@ fn quadratic_spacing_puts_the_look_ahead_samples_at_i_squared() {
     assert!(c.to_json().contains("\"preview_spacing\":\"quadratic\""));
     let e = Config::load(None, &["road.preview_spacing=cubic".into()]).unwrap_err().to_string();
     assert!(e.contains("preview_spacing") || e.contains("uniform"), "{e}");
+}
+
+#[test]
+fn full_preview_is_the_mechanical_states_and_the_preview_road_channels() {
+    // same seed and actions: the physics does not depend on the observation, so the channels of
+    // the three presets come from one simulation and must agree bit for bit
+    let (cars, steps) = (9, 1500);
+    let full = run(config(ObservationPreset::Full, 0.3), cars, steps);
+    let preview = run(config(ObservationPreset::Preview, 0.3), cars, steps);
+    let both = run(config(ObservationPreset::FullPreview, 0.3), cars, steps);
+    let env = BatchEnv::new(config(ObservationPreset::FullPreview, 0.3), 1).unwrap();
+    let spec = env.spec();
+    assert_eq!(spec.obs_dim, 10 + 20);
+    assert_eq!(&spec.obs_names[..2], ["z_p", "z_b"]);
+    assert_eq!(spec.obs_names[10], "road_ahead_0");
+    assert_eq!(spec.obs_names[29], "road_rear_9");
+    let full_spec = BatchEnv::new(config(ObservationPreset::Full, 0.3), 1).unwrap().spec().clone();
+    assert_eq!(spec.obs_scales[..10], full_spec.obs_scales[..10]);
+    for k in 0..=steps {
+        for i in 0..cars {
+            let row = &both.obs[k][i * 30..(i + 1) * 30];
+            assert_eq!(row[..10], full.obs[k][i * 12..i * 12 + 10], "states, step {k} car {i}");
+            assert_eq!(row[10..], preview.obs[k][i * 29 + 9..(i + 1) * 29], "road, step {k} car {i}");
+        }
+    }
+    assert!(both.episode.last().unwrap().iter().all(|&e| e >= 1), "the run crossed an autoreset");
 }

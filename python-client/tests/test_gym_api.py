@@ -32,10 +32,17 @@ PREVIEW = {"road": {"rear": "delayed", "preview": 0.1, "preview_samples": 4}}
 
 @pytest.mark.parametrize(
     "observation,dim",
-    [("paper", 1), ("sensors", 9), ("full", 12), ("preview", 9 + 8), ("preview_state", 10 + 100 + 142)],
+    [
+        ("paper", 1),
+        ("sensors", 9),
+        ("full", 12),
+        ("preview", 9 + 8),
+        ("preview_state", 10 + 100 + 142),
+        ("full_preview", 10 + 8),
+    ],
 )
 def test_make_spaces_and_presets(observation: str, dim: int) -> None:
-    config = {**SHORT, **PREVIEW} if observation.startswith("preview") else SHORT
+    config = {**SHORT, **PREVIEW} if "preview" in observation else SHORT
     env = gym.make(halfcar_gym.ENV_ID, observation=observation, control_mode="semi_active", config=config)
     try:
         u = env.unwrapped

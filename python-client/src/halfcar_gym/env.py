@@ -23,7 +23,7 @@ try:  # gymnasium >= 1.1
 except ImportError:  # pragma: no cover - gymnasium 1.0
     _NEXT_STEP = "NextStep"
 
-OBSERVATION_PRESETS = ("paper", "sensors", "full", "preview", "preview_state")
+OBSERVATION_PRESETS = ("paper", "sensors", "full", "preview", "preview_state", "full_preview")
 CONTROL_MODES = ("active", "semi_active", "passive")
 
 _U64 = 1 << 64
@@ -112,8 +112,9 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
     passive RMS, so values are O(1); physical value = ``obs * obs_scales``. Presets: ``paper``
     (body acceleration), ``sensors`` (9 channels, default), ``full`` (the 12 states), ``preview``
     (``sensors`` + the road ahead of each wheel, needs ``road.rear = "delayed"`` and
-    ``road.preview`` seconds of look-ahead) and ``preview_state`` (the mechanical states and every
-    stored road sample). The channel names are ``obs_names``.
+    ``road.preview`` seconds of look-ahead), ``full_preview`` (the 10 mechanical states + the road
+    channels of ``preview``) and ``preview_state`` (the mechanical states and every stored road
+    sample). The channel names are ``obs_names``.
 
     **Action** (float32 ``Box(-1, 1, (num_envs, 2))``, ``[front, rear]``): a force ``a * max_force``
     (``active``, default), a damping in ``[min_damping, max_damping]`` (``semi_active``) or ignored
@@ -131,7 +132,8 @@ class HalfCarVectorEnv(gym.vector.VectorEnv):
         num_envs: cars in the batch.
         config: config overrides, the TOML's sections as nested dicts
             (``{"road": {"class": "D", "speed": 30.0}, "sim": {"duration": 5.0}}``).
-        observation: ``"paper" | "sensors" | "full" | "preview" | "preview_state"`` (shortcut for ``config["observation"]``).
+        observation: ``"paper" | "sensors" | "full" | "preview" | "preview_state" | "full_preview"``
+            (shortcut for ``config["observation"]``).
         control_mode: ``"active" | "semi_active" | "passive"`` (``config["control"]["mode"]``).
         server: ``None`` (default) starts a private ``halfcar-env serve`` child process, found via
             ``HALFCAR_ENV_BIN``, ``PATH`` or the workspace's ``target/``; it is stopped by

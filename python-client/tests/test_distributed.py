@@ -232,6 +232,36 @@ def test_resume_continues_the_same_run(python_run: Path, tmp_path: Path) -> None
     assert s["heldout_j"] == PolicyFile.read(python_run).heldout_j
 
 
+def test_linear_arch_on_the_full_preview_observation_equals_halfcar_train(tmp_path: Path) -> None:
+    """`--arch linear` on `full_preview` (the mechanical states and the road ahead, a delayed
+    road 0.1 s ahead): the same log, gains and held-out scores (preview-LQR among them)."""
+    args = ["--arch", "linear", "--generations", "3", "--population", "8", "--roads", "2", "--train-duration", "1.0"]
+    args += [*SETS, "--no-report", "-q"]
+    args += ["--set", "road.rear=delayed", "--set", "road.preview=0.1", "--set", "road.preview_samples=4"]
+    args += ["--set", "observation=full_preview"]
+    rust, py = tmp_path / "rust", tmp_path / "py"
+    subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
+    subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", *args, "--out", str(py)],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    assert log_without_wall(py / "log.csv") == log_without_wall(rust / "log.csv")
+    a, b = PolicyFile.read(rust), PolicyFile.read(py)
+    assert [n.layers for n in b.nets] == [[18, 2]] and b.observation == "full_preview"
+    assert all(np.array_equal(x.params, y.params) for x, y in zip(a.nets, b.nets)) and a.heldout_j == b.heldout_j
+    assert [(s.name, s.j) for s in a.scores] == [(s.name, s.j) for s in b.scores]
+    assert "preview-LQR" in [s.name for s in b.scores]
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", "--arch", "joint:0", "--out", str(py)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "--arch 'joint:0'" in p.stderr and "per_axle" in p.stderr, p.stderr
+
+
 def test_driver_reports_config_errors_by_key(tmp_path: Path) -> None:
     p = subprocess.run(
         [

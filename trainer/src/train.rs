@@ -124,6 +124,27 @@ impl Arch {
         }
     }
 
+    /// Parses `joint:16`, `joint:32,8`, `per_axle:10,3` (or `per-axle:…`) or `linear` (the CLI's
+    /// `--arch`); the error names the accepted forms.
+    pub fn parse(spec: &str) -> Result<Self> {
+        let forms = "expected joint:H[,H…], per_axle:H[,H…] or linear (H: hidden layer sizes ≥ 1)";
+        let (kind, sizes) = spec.trim().split_once(':').unwrap_or((spec.trim(), ""));
+        let hidden = || -> Result<Vec<usize>> {
+            let h: Vec<usize> = sizes
+                .split(',')
+                .map(|x| x.trim().parse::<usize>().ok().filter(|&n| n >= 1))
+                .collect::<Option<_>>()
+                .with_context(|| format!("--arch {spec:?}: {forms}"))?;
+            Ok(h)
+        };
+        match kind {
+            "joint" => Ok(Arch::Joint { hidden: hidden()? }),
+            "per_axle" | "per-axle" => Ok(Arch::PerAxle { hidden: hidden()? }),
+            "linear" if sizes.is_empty() => Ok(Arch::LinearGain),
+            _ => anyhow::bail!("--arch {spec:?}: {forms}"),
+        }
+    }
+
     /// `"2 × 1-10-3-1"`.
     pub fn describe(&self, obs_dim: usize) -> String {
         let nets = self.nets(obs_dim);
@@ -307,9 +328,6 @@ impl Preset {
             self.train_duration,
             self.train_warmup
         );
-        if self.arch == Arch::LinearGain {
-            anyhow::ensure!(self.observation == ObservationPreset::Full, "a linear gain needs observation = full");
-        }
         Ok(())
     }
 

@@ -165,3 +165,21 @@ fn margin_fitness_scores_the_paper_targets_against_passive_on_the_same_roads() {
     assert!(res.heldout_margin.is_finite());
     let _ = std::fs::remove_dir_all(&o.out);
 }
+
+#[test]
+fn arch_specs_parse_and_bad_ones_name_the_accepted_forms() {
+    use halfcar_trainer::train::Arch;
+    assert_eq!(Arch::parse("joint:16").unwrap(), Arch::Joint { hidden: vec![16] });
+    assert_eq!(Arch::parse(" joint:32,8 ").unwrap(), Arch::Joint { hidden: vec![32, 8] });
+    assert_eq!(Arch::parse("per_axle:10,3").unwrap(), Arch::PerAxle { hidden: vec![10, 3] });
+    assert_eq!(Arch::parse("per-axle:4").unwrap(), Arch::PerAxle { hidden: vec![4] });
+    assert_eq!(Arch::parse("linear").unwrap(), Arch::LinearGain);
+    for bad in ["joint", "joint:", "joint:0", "joint:a", "linear:3", "conv:3", ""] {
+        let e = Arch::parse(bad).unwrap_err().to_string();
+        assert!(e.contains(&format!("{bad:?}")) && e.contains("per_axle:H"), "{bad}: {e}");
+    }
+    // a linear gain reads any observation: 2 genes per channel, no bias
+    let p = Arch::LinearGain.policy(30, &[0.5; 60], Default::default(), "g");
+    assert_eq!(Arch::LinearGain.genes(30), 60);
+    assert_eq!(p.nets[0].mlp.shape.layers, vec![30, 2]);
+}

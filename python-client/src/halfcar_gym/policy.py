@@ -111,6 +111,22 @@ class Arch:
         if any(int(h) < 1 for h in self.hidden):
             raise ValueError(f"hidden = {self.hidden!r} is out of range: layer sizes >= 1")
 
+    @classmethod
+    def parse(cls, spec: str) -> Arch:
+        """``joint:16``, ``joint:32,8``, ``per_axle:10,3`` (or ``per-axle:…``) or ``linear``: the
+        ``--arch`` of ``halfcar-train train``."""
+        forms = "expected joint:H[,H…], per_axle:H[,H…] or linear (H: hidden layer sizes >= 1)"
+        kind, _, sizes = spec.strip().partition(":")
+        if kind == "linear" and not sizes:
+            return cls("linear_gain", ())
+        try:
+            hidden = tuple(int(x) for x in sizes.split(","))
+        except ValueError:
+            raise ValueError(f"--arch {spec!r}: {forms}") from None
+        if kind not in ("joint", "per_axle", "per-axle") or any(h < 1 for h in hidden):
+            raise ValueError(f"--arch {spec!r}: {forms}")
+        return cls(kind.replace("-", "_"), hidden)
+
     def nets(self, obs_dim: int) -> list[tuple[list[int], str, list[int]]]:
         """Per network: layer sizes, output activation, action channels."""
         if self.kind == "per_axle":
@@ -318,7 +334,7 @@ class NetPolicy:
 
 # ----------------------------------------------------------------------- bincode 2 (standard())
 
-OBSERVATIONS = ("paper", "sensors", "full", "preview", "preview_state")  # ObservationPreset order
+OBSERVATIONS = ("paper", "sensors", "full", "preview", "preview_state", "full_preview")  # ObservationPreset order
 MODES = ("passive", "active", "semi_active")  # ControlMode order
 POLICY_FORMAT = 1
 

@@ -43,7 +43,7 @@ from .neuro import (
     heldout_seed,
     mean_in_order,
 )
-from .policy import Net, PolicyFile, Score, write_atomic
+from .policy import Arch, Net, PolicyFile, Score, write_atomic
 
 CHECKPOINT_FORMAT = 1
 
@@ -329,6 +329,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--roads", type=int, help="roads per individual and generation")
     ap.add_argument("--train-duration", type=float, help="training episode, s")
     ap.add_argument(
+        "--arch",
+        metavar="SPEC",
+        help="network of an individual: joint:16, joint:32,8, per_axle:10,3 or linear (as halfcar-train train)",
+    )
+    ap.add_argument(
         "--binary", help="path of halfcar-env on every node (default: HALFCAR_ENV_BIN, PATH, the workspace's target/)"
     )
     ap.add_argument(
@@ -353,6 +358,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         preset.roads = a.roads
     if a.train_duration is not None:
         preset.train_duration = a.train_duration
+    if a.arch is not None:
+        try:
+            preset.arch = Arch.parse(a.arch)
+        except ValueError as e:
+            ap.error(str(e))
     out = a.resume or a.out or Path(f"runs/ray-neuro-{preset.name}-seed{a.seed}")
 
     backend: Backend

@@ -3,7 +3,9 @@
 
 use crate::ga::Encoding;
 use crate::gdx::GdxConfig;
-use crate::train::{self, EnvChoice, Fitness, LogRow, Observer, Pipeline, Preset, RunSpec, TrainOptions, TrainResult};
+use crate::train::{
+    self, Arch, EnvChoice, Fitness, LogRow, Observer, Pipeline, Preset, RunSpec, TrainOptions, TrainResult,
+};
 use anyhow::{Context, Result};
 use halfcar_env::Config;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -59,6 +61,11 @@ pub struct TrainArgs {
     /// Training episode length in seconds (overrides the preset).
     #[arg(long)]
     train_duration: Option<f64>,
+    /// Network of an individual (overrides the preset): `joint:16` (one obs-16-2 network),
+    /// `joint:32,8`, `per_axle:10,3` (one obs-10-3-1 network per axle) or `linear` (a linear gain
+    /// on the observation, `2 × obs` genes).
+    #[arg(long, value_name = "SPEC")]
+    arch: Option<String>,
     /// What the GA maximises: `inverse-j` (1/J̄, the paper) or `margin` (the worst of the paper's
     /// six Table 1 improvements beaten, in percentage points; see `halfcar_trainer::table1`).
     #[arg(long, value_enum)]
@@ -161,6 +168,10 @@ fn preset_for(args: &TrainArgs) -> Result<Preset> {
     }
     if let Some(f) = args.fitness {
         p.fitness = f;
+    }
+    if let Some(a) = &args.arch {
+        anyhow::ensure!(args.pipeline == Pipeline::Neuro, "--arch applies to --pipeline neuro");
+        p.arch = Arch::parse(a)?;
     }
     if let Encoding::Binary { bits, lo, hi } = &mut p.ga.encoding {
         if let Some(b) = args.bits {

@@ -162,10 +162,9 @@ def test_python_run_equals_halfcar_train_train(rust_run: Path, python_run: Path)
     assert (python_run / "report" / "report.md").is_file() and (python_run / "report" / "convergence.png").is_file()
 
 
-def test_paper_preset_equals_halfcar_train_too(tmp_path: Path) -> None:
-    """The paper's binary GA (12-bit genes, single-point crossover, bit flips, roulette, one
-    elite) on two 1-10-3-1 networks: same log and champion as the Rust trainer."""
-    args = ["--preset", "paper", "--generations", "3", "--population", "10", *SETS, "--no-report", "-q"]
+def train_both(args: list[str], tmp_path: Path) -> tuple[PolicyFile, PolicyFile]:
+    """Runs `halfcar-train train ARGS` and `train_ray --address local ARGS`; asserts the same
+    log.csv (but wall_s) and returns both policy files (Rust, Python)."""
     rust, py = tmp_path / "rust", tmp_path / "py"
     subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
     subprocess.run(
@@ -175,7 +174,14 @@ def test_paper_preset_equals_halfcar_train_too(tmp_path: Path) -> None:
         timeout=600,
     )
     assert log_without_wall(py / "log.csv") == log_without_wall(rust / "log.csv")
-    a, b = PolicyFile.read(rust), PolicyFile.read(py)
+    return PolicyFile.read(rust), PolicyFile.read(py)
+
+
+def test_paper_preset_equals_halfcar_train_too(tmp_path: Path) -> None:
+    """The paper's binary GA (12-bit genes, single-point crossover, bit flips, roulette, one
+    elite) on two 1-10-3-1 networks: same log and champion as the Rust trainer."""
+    args = ["--preset", "paper", "--generations", "3", "--population", "10", *SETS, "--no-report", "-q"]
+    a, b = train_both(args, tmp_path)
     assert [n.layers for n in b.nets] == [[1, 10, 3, 1], [1, 10, 3, 1]] and [n.outputs for n in b.nets] == [[0], [1]]
     assert all(np.array_equal(x.params, y.params) for x, y in zip(a.nets, b.nets)) and a.heldout_j == b.heldout_j
 
@@ -239,22 +245,13 @@ def test_linear_arch_on_the_full_preview_observation_equals_halfcar_train(tmp_pa
     args += [*SETS, "--no-report", "-q"]
     args += ["--set", "road.rear=delayed", "--set", "road.preview=0.1", "--set", "road.preview_samples=4"]
     args += ["--set", "observation=full_preview"]
-    rust, py = tmp_path / "rust", tmp_path / "py"
-    subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
-    subprocess.run(
-        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", *args, "--out", str(py)],
-        check=True,
-        capture_output=True,
-        timeout=600,
-    )
-    assert log_without_wall(py / "log.csv") == log_without_wall(rust / "log.csv")
-    a, b = PolicyFile.read(rust), PolicyFile.read(py)
+    a, b = train_both(args, tmp_path)
     assert [n.layers for n in b.nets] == [[18, 2]] and b.observation == "full_preview"
     assert all(np.array_equal(x.params, y.params) for x, y in zip(a.nets, b.nets)) and a.heldout_j == b.heldout_j
     assert [(s.name, s.j) for s in a.scores] == [(s.name, s.j) for s in b.scores]
     assert "preview-LQR" in [s.name for s in b.scores]
     p = subprocess.run(
-        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", "--arch", "joint:0", "--out", str(py)],
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", "--arch", "joint:0"],
         capture_output=True,
         text=True,
         timeout=60,

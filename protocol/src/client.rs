@@ -15,6 +15,20 @@ use std::time::{Duration, Instant};
 
 type DataClient = Client<ipc::Service, [f32], RequestHeader, [f32], ResponseHeader>;
 
+/// The results of a [`RemoteEnv::step_view`], borrowed from shared memory: the layouts of
+/// [`StepBuffers`] (row-major observations, one reward and one flag byte per car).
+#[derive(Clone, Copy, Debug)]
+pub struct StepView<'a> {
+    /// `num_envs × obs_dim` observations.
+    pub obs: &'a [f32],
+    /// One reward per car.
+    pub rewards: &'a [f32],
+    /// 1 where the car's episode terminated.
+    pub terminated: &'a [u8],
+    /// 1 where the car's episode was truncated.
+    pub truncated: &'a [u8],
+}
+
 /// How a [`RemoteEnv`] waits.
 #[derive(Clone, Debug)]
 pub struct RemoteEnvOptions {
@@ -297,6 +311,35 @@ impl RemoteEnv {
         if let Some(s) = session {
             self.session = s;
         }
+    }
+
+    /// Steps like [`VecEnv::step`] without copying the results: `read` gets the observations,
+    /// rewards and flags where the server wrote them, in the response's shared memory, and its
+    /// return value is returned. The slices live until `read` returns (the response is released
+    /// then). Same checks and errors as `step`; the one copy left is of the actions into the
+    /// request.
+    pub fn step_view<T>(&mut self, actions: &[f32], read: impl FnOnce(StepView<'_>) -> T) -> Result<T, EnvError> {
+        let n = self.spec.num_envs;
+        if actions.len() != n * self.spec.act_dim {
+            return Err(EnvError::WrongLength { what: "actions", expected: n * self.spec.act_dim, got: actions.len() });
+        }
+        let l = self.layout;
+        self.call(op::STEP, 0, actions, |_, p| {
+            if p.len() != l.step_response_len() {
+                return Err(EnvError::Transport(format!(
+                    "step response: expected {} elements, got {}",
+                    l.step_response_len(),
+                    p.len()
+                )));
+            }
+            let (r, t, u) = l.step_offsets();
+            Ok(read(StepView {
+                obs: &p[..r],
+                rewards: &p[r..t],
+                terminated: &crate::wire::f32_as_bytes(&p[t..u])[..l.n],
+                truncated: &crate::wire::f32_as_bytes(&p[u..])[..l.n],
+            }))
+        })
     }
 
     /// Sends a STEP whose actions are not checked here (tests of the server's checks).

@@ -55,7 +55,7 @@ pub mod server;
 pub mod vecenv;
 pub mod wire;
 
-pub use client::{send_control_bytes, server_info, RemoteEnv, RemoteEnvOptions};
+pub use client::{send_control_bytes, server_info, RemoteEnv, RemoteEnvOptions, StepView};
 pub use server::{EnvFactory, Server, ServerOptions};
 pub use vecenv::{check_actions_finite, check_step_buffers, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
 pub use wire::{ServiceNames, PROTOCOL_VERSION};

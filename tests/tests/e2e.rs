@@ -118,6 +118,52 @@ fn a_killed_server_fails_the_next_call_within_a_second() {
 }
 
 #[test]
+fn step_view_reads_in_place_what_step_copies() {
+    // two sessions on one server from the same seed and actions: one copies through
+    // `VecEnv::step`, the other reads the response in shared memory through `step_view`;
+    // bit-identical over a few episodes (autoresets included)
+    let server = ServerProc::spawn(&unique_name("step-view"), &[]);
+    let n = 300;
+    let (mut copied, mut viewed) = (connect(&server.name, n), connect(&server.name, n));
+    let spec = copied.spec().clone();
+    let mut out = Outputs::for_env(&copied);
+    let mut first = vec![0f32; n * spec.obs_dim];
+    copied.reset(5, &mut out.obs).unwrap();
+    viewed.reset(5, &mut first).unwrap();
+    assert_eq!(out.obs, first);
+    let mut ends = 0u64;
+    for t in 0..1200 {
+        let act = actions(n, spec.act_dim, t);
+        out.step(&mut copied, &act).unwrap();
+        let same = viewed
+            .step_view(&act, |v| {
+                ends += v.truncated.iter().map(|&f| f as u64).sum::<u64>();
+                v.obs.iter().zip(&out.obs).all(|(a, b)| a.to_bits() == b.to_bits())
+                    && v.rewards.iter().zip(&out.rewards).all(|(a, b)| a.to_bits() == b.to_bits())
+                    && v.terminated == &out.terminated[..]
+                    && v.truncated == &out.truncated[..]
+                    && v.obs.len() == out.obs.len()
+                    && v.rewards.len() == n
+            })
+            .unwrap();
+        assert!(same, "step {t}: step_view differs from step");
+    }
+    assert!(ends >= n as u64, "the run crossed episode ends ({ends})");
+    // the same length check and typed errors as step
+    match viewed.step_view(&[0.0; 3], |_| ()) {
+        Err(EnvError::WrongLength { what: "actions", expected, got: 3 }) => assert_eq!(expected, 2 * n),
+        other => panic!("expected WrongLength, got {other:?}"),
+    }
+    let mut bad = actions(n, spec.act_dim, 0);
+    bad[7] = f32::NAN;
+    match viewed.step_view(&bad, |_| ()) {
+        Err(EnvError::NonFiniteAction { index: 7, .. }) => {}
+        other => panic!("expected NonFiniteAction, got {other:?}"),
+    }
+    still_serves(&mut viewed);
+}
+
+#[test]
 fn server_not_found_names_what_it_looked_for() {
     let name = unique_name("nobody-serves");
     match RemoteEnv::connect(&name, None, 1, opts()) {

@@ -1,5 +1,7 @@
 //! `halfcar-env bench-ipc`: lockstep round trip (median, p99) and car-steps/s over shared memory
-//! (a `halfcar-env serve` child process) versus in-process (`BatchEnv`), on the same run.
+//! (a `halfcar-env serve` child process) versus in-process (`BatchEnv`), on the same run: `ipc`
+//! steps through `VecEnv::step` (results copied into the caller's buffers), `ipc-view` through
+//! `RemoteEnv::step_view` (results read in shared memory).
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -65,25 +67,45 @@ struct Sample {
     lat: Vec<f64>,
 }
 
-fn measure(env: &mut dyn VecEnv, seconds: f64) -> Result<Sample> {
-    let spec = env.spec().clone();
+/// How a measurement steps: through [`VecEnv::step`] into the caller's buffers, or (remote only)
+/// through [`RemoteEnv::step_view`] reading the results in place.
+enum Stepper<'a> {
+    Copy(&'a mut dyn VecEnv),
+    View(&'a mut RemoteEnv),
+}
+
+fn measure(env: Stepper<'_>, seconds: f64) -> Result<Sample> {
+    let spec = match &env {
+        Stepper::Copy(e) => e.spec().clone(),
+        Stepper::View(e) => e.spec().clone(),
+    };
     let n = spec.num_envs;
     let mut obs = vec![0.0f32; n * spec.obs_dim];
     let mut rew = vec![0.0f32; n];
     let mut term = vec![0u8; n];
     let mut trunc = vec![0u8; n];
     let actions = vec![0.0f32; n * spec.act_dim];
-    env.reset(7, &mut obs)?;
-    let mut step = |env: &mut dyn VecEnv| {
-        env.step(
-            &actions,
-            StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
-        )
+    let mut step: Box<dyn FnMut() -> Result<(), halfcar_protocol::EnvError>> = match env {
+        Stepper::Copy(env) => {
+            env.reset(7, &mut obs)?;
+            Box::new(move || {
+                env.step(
+                    &actions,
+                    StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
+                )
+            })
+        }
+        Stepper::View(env) => {
+            env.reset(7, &mut obs)?;
+            // the caller reads the results where the server wrote them; like the copying rows,
+            // nothing here reads them beyond one value (the view must not be optimised away)
+            Box::new(move || env.step_view(&actions, |v| std::hint::black_box(v.rewards[0])).map(|_| ()))
+        }
     };
     // warm-up
     let warm = Instant::now();
     while warm.elapsed() < Duration::from_millis(200) {
-        step(env)?;
+        step()?;
     }
     let mut lat = Vec::new();
     let start = Instant::now();
@@ -91,7 +113,7 @@ fn measure(env: &mut dyn VecEnv, seconds: f64) -> Result<Sample> {
     let mut steps = 0u64;
     while start.elapsed() < budget {
         let t = Instant::now();
-        step(env)?;
+        step()?;
         lat.push(t.elapsed().as_secs_f64() * 1e6);
         steps += 1;
     }
@@ -106,7 +128,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 pub fn run(a: BenchArgs) -> Result<()> {
     let max = a.cars.iter().copied().max().unwrap_or(1);
     let name = format!("bench-ipc-{}", std::process::id());
-    let _server = spawn_server(&name, max, 2)?;
+    let _server = spawn_server(&name, max, 3)?;
     let config = Config::default();
     let json: serde_json::Value = serde_json::from_str(&config.to_json())?;
     if !a.json {
@@ -118,9 +140,13 @@ pub fn run(a: BenchArgs) -> Result<()> {
     for &n in &a.cars {
         let mut local = BatchEnv::new(config.clone(), n)?;
         let mut remote = RemoteEnv::connect(&name, Some(json.clone()), n, RemoteEnvOptions::default())?;
-        let mut pooled: [(u64, Duration, Vec<f64>); 2] = Default::default();
+        let mut viewed = RemoteEnv::connect(&name, Some(json.clone()), n, RemoteEnvOptions::default())?;
+        let labels = ["local", "ipc", "ipc-view"];
+        let mut pooled: [(u64, Duration, Vec<f64>); 3] = Default::default();
         for _ in 0..a.rounds.max(1) {
-            for (i, env) in [&mut local as &mut dyn VecEnv, &mut remote].into_iter().enumerate() {
+            let envs =
+                [Stepper::Copy(&mut local), Stepper::Copy(&mut remote as &mut dyn VecEnv), Stepper::View(&mut viewed)];
+            for (i, env) in envs.into_iter().enumerate() {
                 let s = measure(env, a.seconds / a.rounds.max(1) as f64)?;
                 pooled[i].0 += s.steps;
                 pooled[i].1 += s.total;
@@ -128,8 +154,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             }
         }
         remote.close()?;
-        let mut rate = [0.0; 2];
-        for (i, label) in ["local", "ipc"].iter().enumerate() {
+        viewed.close()?;
+        let mut rate = [0.0; 3];
+        for (i, label) in labels.iter().enumerate() {
             let (steps, total, lat) = &mut pooled[i];
             lat.sort_by(f64::total_cmp);
             let (med, p99) = (quantile(lat, 0.5), quantile(lat, 0.99));
@@ -145,7 +172,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             }
         }
         if !a.json {
-            println!("{n:>7} {:>7} {:>12} {:>12} {:>13.1}%", "ratio", "", "", 100.0 * rate[1] / rate[0]);
+            for (label, r) in labels.iter().zip(&rate).skip(1) {
+                println!("{n:>7} {:>7} {label:>12} {:>12} {:>13.1}%", "ratio", "", 100.0 * r / rate[0]);
+            }
         }
     }
     Ok(())

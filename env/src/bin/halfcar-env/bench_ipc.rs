@@ -1,7 +1,10 @@
 //! `halfcar-env bench-ipc`: lockstep round trip (median, p99) and car-steps/s over shared memory
 //! (a `halfcar-env serve` child process) versus in-process (`BatchEnv`), on the same run: `ipc`
 //! steps through `VecEnv::step` (results copied into the caller's buffers), `ipc-view` through
-//! `RemoteEnv::step_view` (results read in shared memory).
+//! `RemoteEnv::step_view` (results read in shared memory). With N = 1 it also measures `raw`: a
+//! bare iceoryx2 request-response echo between this process and a child with the same slice
+//! sizes (2 floats out, one N = 1 step response back), busy-polling on both sides: the transport's
+//! floor on this machine, in the same run.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -26,6 +29,117 @@ pub struct BenchArgs {
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
+    /// Internal: run the raw echo responder of service NAME (the child of the `raw` row).
+    #[arg(long, hide = true, value_name = "NAME")]
+    echo_server: Option<String>,
+}
+
+/// Floats of an N = 1 step: request (2 actions) and response (9 sensors, reward, 2 flag words).
+const RAW_REQUEST: usize = 2;
+const RAW_RESPONSE: usize = 9 + 1 + 2;
+
+fn echo_service(
+    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    name: &str,
+) -> Result<
+    iceoryx2::service::port_factory::request_response::PortFactory<
+        iceoryx2::prelude::ipc::Service,
+        [f32],
+        (),
+        [f32],
+        (),
+    >,
+> {
+    use iceoryx2::prelude::*;
+    let n = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name:?}: {e:?}"))?;
+    node.service_builder(&n)
+        .request_response::<[f32], [f32]>()
+        .max_active_requests_per_client(1)
+        .max_response_buffer_size(1)
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("echo service {name}: {e:?}"))
+}
+
+/// The child of the `raw` row: answers every request with `RAW_RESPONSE` zeros, busy-polling,
+/// until SIGTERM.
+fn echo_server(name: &str) -> Result<()> {
+    use iceoryx2::prelude::*;
+    halfcar_protocol::wire::quiet_iceoryx2_logs();
+    let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    let svc = echo_service(&node, name)?;
+    let server = svc
+        .server_builder()
+        .initial_max_slice_len(RAW_RESPONSE)
+        .create()
+        .map_err(|e| anyhow::anyhow!("echo server: {e:?}"))?;
+    println!("ready");
+    use std::io::Write;
+    std::io::stdout().flush()?;
+    let zeros = [0f32; RAW_RESPONSE];
+    let mut polls = 0u32;
+    loop {
+        while let Some(req) = server.receive().map_err(|e| anyhow::anyhow!("receive: {e:?}"))? {
+            let resp = req.loan_slice_uninit(RAW_RESPONSE).map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+            resp.write_from_slice(&zeros).send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+        }
+        polls = polls.wrapping_add(1);
+        if polls % 65_536 == 0 && node.wait(Duration::ZERO).is_err() {
+            return Ok(()); // SIGTERM
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// Round trips of the raw echo for `seconds` (after a 200 ms warm-up), µs each.
+fn raw_round_trips(seconds: f64) -> Result<Vec<f64>> {
+    use iceoryx2::prelude::*;
+    let name = format!("halfcar-bench-raw-{}", std::process::id());
+    let exe = std::env::current_exe()?;
+    let mut child = Command::new(exe)
+        .args(["bench-ipc", "--echo-server", &name])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("spawning the raw echo responder")?;
+    let out = child.stdout.take().expect("piped");
+    let child = ServerChild(child);
+    let mut line = String::new();
+    BufReader::new(out).read_line(&mut line)?;
+    anyhow::ensure!(line.starts_with("ready"), "echo responder did not start: {line:?}");
+    let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    let svc = echo_service(&node, &name)?;
+    let client = svc
+        .client_builder()
+        .initial_max_slice_len(RAW_REQUEST)
+        .create()
+        .map_err(|e| anyhow::anyhow!("echo client: {e:?}"))?;
+    let actions = [0f32; RAW_REQUEST];
+    let once = || -> Result<f64> {
+        let t = Instant::now();
+        let req = client.loan_slice_uninit(RAW_REQUEST).map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+        let pending = req.write_from_slice(&actions).send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+        let deadline = t + Duration::from_secs(5);
+        loop {
+            if let Some(r) = pending.receive().map_err(|e| anyhow::anyhow!("receive: {e:?}"))? {
+                std::hint::black_box(r.payload()[0]);
+                return Ok(t.elapsed().as_secs_f64() * 1e6);
+            }
+            anyhow::ensure!(Instant::now() < deadline, "the raw echo responder did not answer within 5 s");
+            std::hint::spin_loop();
+        }
+    };
+    let warm = Instant::now();
+    while warm.elapsed() < Duration::from_millis(200) {
+        once()?;
+    }
+    let mut lat = Vec::new();
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        lat.push(once()?);
+    }
+    drop(client);
+    drop(child);
+    Ok(lat)
 }
 
 /// A `serve` child process, stopped with SIGTERM on drop.
@@ -126,6 +240,9 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 /// Runs the benchmark.
 pub fn run(a: BenchArgs) -> Result<()> {
+    if let Some(name) = &a.echo_server {
+        return echo_server(name);
+    }
     let max = a.cars.iter().copied().max().unwrap_or(1);
     let name = format!("bench-ipc-{}", std::process::id());
     let _server = spawn_server(&name, max, 3)?;
@@ -174,6 +291,19 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if !a.json {
             for (label, r) in labels.iter().zip(&rate).skip(1) {
                 println!("{n:>7} {:>7} {label:>12} {:>12} {:>13.1}%", "ratio", "", 100.0 * r / rate[0]);
+            }
+        }
+        if n == 1 {
+            let mut lat = raw_round_trips(a.seconds / 3.0)?;
+            lat.sort_by(f64::total_cmp);
+            let (med, p99) = (quantile(&lat, 0.5), quantile(&lat, 0.99));
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::json!({"cars": 1, "env": "raw", "median_us": med, "p99_us": p99, "steps": lat.len()})
+                );
+            } else {
+                println!("{n:>7} {:>7} {med:>12.2} {p99:>12.2} {:>14} {:>8}", "raw", "-", lat.len());
             }
         }
     }

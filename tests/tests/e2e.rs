@@ -1,5 +1,6 @@
 //! End-to-end tests against the real `halfcar-env serve` process: concurrent clients, a killed
-//! client, a killed server, every kind of bad input, `simulate --env ipc:NAME`, an idle server.
+//! client, a killed server, every kind of bad input, `simulate --env ipc:NAME`, `step_view`, an idle
+//! server and a smoke run of `bench-ipc`.
 //! Each test runs its own server under a unique name.
 
 use halfcar_env::{BatchEnv, Config};
@@ -266,6 +267,33 @@ fn simulate_over_ipc_prints_what_the_local_run_prints() {
     }
     let remote_default = run(&["--env", "local"]);
     assert_eq!(remote_default, run(&[]));
+}
+
+#[test]
+fn bench_ipc_measures_every_row() {
+    // a smoke run of the benchmark (a few hundred ms per row): every row is there, with positive
+    // latencies and more than a handful of steps
+    let o = Command::new(env_bin())
+        .args(["bench-ipc", "--cars", "1,8", "--seconds", "0.3", "--rounds", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let keys: Vec<(u64, &str)> =
+        rows.iter().map(|r| (r["cars"].as_u64().unwrap(), r["env"].as_str().unwrap())).collect();
+    assert_eq!(
+        keys,
+        [(1, "local"), (1, "ipc"), (1, "ipc-view"), (1, "raw"), (8, "local"), (8, "ipc"), (8, "ipc-view")]
+    );
+    for r in &rows {
+        let (med, p99) = (r["median_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap());
+        assert!(med > 0.0 && p99 >= med && r["steps"].as_u64().unwrap() > 10, "{r}");
+    }
 }
 
 fn cpu_ticks(pid: u32) -> u64 {

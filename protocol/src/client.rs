@@ -510,21 +510,11 @@ impl VecEnv for RemoteEnv {
 
     fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
         check_step_buffers(&self.spec, actions, &out)?;
-        let l = self.layout;
-        self.call(op::STEP, 0, actions, |_, p| {
-            if p.len() != l.step_response_len() {
-                return Err(EnvError::Transport(format!(
-                    "step response: expected {} elements, got {}",
-                    l.step_response_len(),
-                    p.len()
-                )));
-            }
-            let (r, t, u) = l.step_offsets();
-            out.obs.copy_from_slice(&p[..r]);
-            out.rewards.copy_from_slice(&p[r..t]);
-            out.terminated.copy_from_slice(&crate::wire::f32_as_bytes(&p[t..u])[..l.n]);
-            out.truncated.copy_from_slice(&crate::wire::f32_as_bytes(&p[u..])[..l.n]);
-            Ok(())
+        self.step_view(actions, |v| {
+            out.obs.copy_from_slice(v.obs);
+            out.rewards.copy_from_slice(v.rewards);
+            out.terminated.copy_from_slice(v.terminated);
+            out.truncated.copy_from_slice(v.truncated);
         })
     }
 

@@ -97,7 +97,7 @@ fn raw_round_trips(seconds: f64) -> Result<Vec<f64>> {
     use iceoryx2::prelude::*;
     let name = format!("halfcar-bench-raw-{}", std::process::id());
     let exe = std::env::current_exe()?;
-    let mut child = Command::new(exe)
+    let mut child = die_with_parent(&mut Command::new(exe))
         .args(["bench-ipc", "--echo-server", &name])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
@@ -158,12 +158,29 @@ impl Drop for ServerChild {
 extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
+    #[link_name = "prctl"]
+    fn libc_prctl(option: i32, arg2: u64, arg3: u64, arg4: u64, arg5: u64) -> i32;
+}
+
+/// Makes the command's child receive SIGTERM when this process dies (also by SIGKILL), so a
+/// killed benchmark leaves no server or echo child behind. Linux ties this to the spawning
+/// thread: `bench-ipc` and `soak` spawn from their main thread.
+fn die_with_parent(cmd: &mut Command) -> &mut Command {
+    use std::os::unix::process::CommandExt;
+    const PR_SET_PDEATHSIG: i32 = 1;
+    // SAFETY: prctl is async-signal-safe; the closure allocates nothing
+    unsafe {
+        cmd.pre_exec(|| {
+            libc_prctl(PR_SET_PDEATHSIG, 15, 0, 0, 0);
+            Ok(())
+        })
+    }
 }
 
 /// Spawns `halfcar-env serve --name NAME` (this executable) and waits for its "ready" line.
 pub fn spawn_server(name: &str, max_cars: usize, max_sessions: usize) -> Result<ServerChild> {
     let exe = std::env::current_exe()?;
-    let mut child = Command::new(exe)
+    let mut child = die_with_parent(&mut Command::new(exe))
         .args(["serve", "--name", name, "--max-cars", &max_cars.to_string()])
         .args(["--max-sessions", &max_sessions.to_string()])
         .stdout(Stdio::piped())

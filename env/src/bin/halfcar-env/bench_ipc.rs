@@ -61,7 +61,7 @@ fn echo_service(
 }
 
 /// The child of the `raw` row: answers every request with `RAW_RESPONSE` zeros, busy-polling,
-/// until SIGTERM or until its parent is gone (a killed benchmark must not leave a spinning child).
+/// until SIGTERM (sent by the benchmark when it ends or dies, see [`die_with_parent`]).
 fn echo_server(name: &str) -> Result<()> {
     use iceoryx2::prelude::*;
     halfcar_protocol::wire::quiet_iceoryx2_logs();
@@ -76,7 +76,6 @@ fn echo_server(name: &str) -> Result<()> {
     use std::io::Write;
     std::io::stdout().flush()?;
     let zeros = [0f32; RAW_RESPONSE];
-    let parent = std::os::unix::process::parent_id();
     let mut polls = 0u32;
     loop {
         while let Some(req) = server.receive().map_err(|e| anyhow::anyhow!("receive: {e:?}"))? {
@@ -84,9 +83,8 @@ fn echo_server(name: &str) -> Result<()> {
             resp.write_from_slice(&zeros).send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
         }
         polls = polls.wrapping_add(1);
-        if polls % 65_536 == 0 && (node.wait(Duration::ZERO).is_err() || std::os::unix::process::parent_id() != parent)
-        {
-            return Ok(()); // SIGTERM, or the benchmark died
+        if polls % 65_536 == 0 && node.wait(Duration::ZERO).is_err() {
+            return Ok(()); // SIGTERM
         }
         std::hint::spin_loop();
     }

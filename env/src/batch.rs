@@ -399,13 +399,17 @@ pub fn observation_channels(config: &Config) -> (Vec<String>, Vec<f64>) {
             (STATE_NAMES.iter().map(|s| s.to_string()).collect(), (0..12).map(|i| p[(i, i)].sqrt()).collect())
         }
         ObservationPreset::Preview | ObservationPreset::FullPreview => {
-            let (mut names, mut scales): (Vec<String>, Vec<f64>) = if config.observation == ObservationPreset::Preview {
-                let mut c = config.clone();
-                c.observation = ObservationPreset::Sensors;
-                observation_channels(&c)
-            } else {
-                (STATE_NAMES[..10].iter().map(|s| s.to_string()).collect(), (0..10).map(|i| p[(i, i)].sqrt()).collect())
+            // the mechanical channels: the 9 sensors, or the first 10 of `full` (its last two, q_f
+            // and q_r, are road_ahead_0 and road_rear_0)
+            let (head, base) = match config.observation {
+                ObservationPreset::Preview => (9, ObservationPreset::Sensors),
+                _ => (10, ObservationPreset::Full),
             };
+            let mut c = config.clone();
+            c.observation = base;
+            let (mut names, mut scales) = observation_channels(&c);
+            names.truncate(head);
+            scales.truncate(head);
             let k = config.road.preview_samples as usize;
             names.extend((0..k).map(|i| format!("road_ahead_{i}")));
             names.extend((0..k).map(|i| format!("road_rear_{i}")));

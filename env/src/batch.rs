@@ -50,9 +50,11 @@ use crate::model::{derivatives, static_equilibrium, static_tyre_loads, Plant, St
 use crate::params::{Config, ControlMode, ObservationPreset, RearRoad};
 use crate::rng;
 use crate::road::{history_len, rear_delay_steps, start, RoadFilter};
+use crate::team::Team;
 use halfcar_protocol::{check_actions_finite, check_step_buffers, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
+use std::sync::Mutex;
 
 /// Cars per tile. The kernel is written lane by lane over a tile; LLVM vectorises the lane loops.
 /// A tile (~30 KB of state) fits L1, and 64 independent lanes give the out-of-order core enough
@@ -798,6 +800,27 @@ impl VecEnv for BatchEnv {
                 truncated: out.truncated,
             };
             Self::step_chunk(&mut self.tiles, chunk, d, cfg, od, pos);
+        } else if rayon::current_thread_index().is_none() {
+            // called from outside any rayon pool: the env's own team (see `team`), which spares
+            // the two thread wake-ups per call that handing the step to rayon costs
+            let chunks: Vec<Mutex<Option<(&mut [Tile], ChunkOut<'_>)>>> = self
+                .tiles
+                .chunks_mut(TILES_PER_CHUNK)
+                .zip(actions.chunks(CHUNK_CARS * 2))
+                .zip(out.obs.chunks_mut(CHUNK_CARS * od))
+                .zip(out.rewards.chunks_mut(CHUNK_CARS))
+                .zip(out.terminated.chunks_mut(CHUNK_CARS))
+                .zip(out.truncated.chunks_mut(CHUNK_CARS))
+                .map(|(((((tiles, actions), obs), rewards), terminated), truncated)| {
+                    Mutex::new(Some((tiles, ChunkOut { actions, obs, rewards, terminated, truncated })))
+                })
+                .collect();
+            Team::global().run(chunks.len(), &|i| {
+                let work = chunks[i].lock().unwrap_or_else(|e| e.into_inner()).take();
+                if let Some((tiles, chunk)) = work {
+                    Self::step_chunk(tiles, chunk, d, cfg, od, pos);
+                }
+            });
         } else {
             self.tiles
                 .par_chunks_mut(TILES_PER_CHUNK)

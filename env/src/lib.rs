@@ -20,6 +20,7 @@ pub mod rng;
 pub mod road;
 pub mod server;
 pub mod summary;
+mod team;
 #[doc(hidden)]
 pub mod testdata;
 

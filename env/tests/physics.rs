@@ -159,7 +159,10 @@ fn same_seed_is_bit_identical_on_one_and_two_threads() {
     let one = run(1);
     assert_eq!(one, run(2));
     assert_eq!(one, run(2), "repeat run");
+    // called from outside any rayon pool (this test's thread), the step runs on the env's own
+    // team of `rayon::current_num_threads()` threads instead of on rayon
     let mut env = BatchEnv::new(c.clone(), 1000).unwrap();
+    assert_eq!(one, run_steps(&mut env, 99, 700, wiggle), "the step team");
     assert_ne!(one, run_steps(&mut env, 100, 700, wiggle), "another seed gives another road");
 }
 

@@ -23,8 +23,11 @@ use std::time::{Duration, Instant};
 /// a human notices as CPU use of an idle process.
 pub const SPIN: Duration = Duration::from_millis(1);
 
-/// Pure spin iterations (no syscall) before a waiting thread starts yielding its core.
-const SPIN_HOT: u32 = 2000;
+/// Pure spin iterations (no syscall) before a waiting thread starts yielding its core: a few µs
+/// (`pause` takes up to ~140 cycles). A thread that keeps its core without yielding halves the
+/// step of everything else on a 2-core machine (the server's step while its client copies, a
+/// policy's forward pass); one that yields costs the others nothing measurable.
+const SPIN_HOT: u32 = 64;
 
 type Job<'a> = &'a (dyn Fn(usize) + Sync);
 

@@ -397,7 +397,11 @@ impl RemoteEnv {
             }
         }
         let spin_end = start + self.opts.spin;
-        let pure_spin = start + Duration::from_micros(20);
+        // an N = 1 round trip (~2.5 µs) completes within the pure spin; past it the client
+        // yields its core between polls: a pure spinner would take a core from the server's
+        // 2-thread step of a large batch (measured at 4096 cars: 20 µs of pure spin on both sides
+        // made the remote step 136-142 µs median, 5 µs 109-114 µs, against 84 µs in-process)
+        let pure_spin = start + Duration::from_micros(5);
         let deadline = start + self.opts.timeout;
         let mut next_check = spin_end + MAX_BLOCK;
         loop {

@@ -177,7 +177,8 @@ impl Server {
     pub fn run(&mut self, stop: &AtomicBool) -> Result<(), EnvError> {
         let mut last_work = Instant::now();
         let mut next_check = Instant::now();
-        let pure_spin = Duration::from_micros(20);
+        // as the client's: a few µs on the CPU, then yielding between polls (see `RemoteEnv`)
+        let pure_spin = Duration::from_micros(5);
         let mut next_control = Instant::now();
         while !stop.load(Ordering::Relaxed) {
             let mut did = self.poll_sessions()?.requests > 0;

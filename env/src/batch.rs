@@ -690,8 +690,9 @@ impl BatchEnv {
                 af[l] = (a[0] as f64).clamp(-1.0, 1.0);
                 ar[l] = (a[1] as f64).clamp(-1.0, 1.0);
             }
+            // branch-free so that it vectorises (the `if` form took 6 instructions per car)
             for l in 0..lanes {
-                t.live[l] = if l < real && !t.pending[l] { 1.0 } else { 0.0 };
+                t.live[l] = ((l < real) & !t.pending[l]) as u8 as f64;
             }
             let (pe, pc) = d.passive_c;
             match cfg.control.mode {
@@ -752,7 +753,9 @@ impl BatchEnv {
                 terminated[l] = (live & term[l]) as u8;
                 truncated[l] = (live & trunc[l]) as u8;
             }
-            for l in 0..real {
+            // most steps end no episode and start none: skip the per-lane branches then
+            let any = (0..real).fold(false, |a, l| a | t.pending[l] | term[l] | trunc[l]);
+            for l in 0..if any { real } else { 0 } {
                 if t.pending[l] {
                     // NEXT_STEP autoreset: this call starts the new episode. The look-ahead's
                     // last `lead` samples were drawn but never driven: the new episode starts

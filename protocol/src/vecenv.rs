@@ -198,6 +198,12 @@ pub fn check_step_buffers(spec: &EnvSpec, actions: &[f32], out: &StepBuffers<'_>
 
 /// Returns the first non-finite action as an error.
 pub fn check_actions_finite(actions: &[f32], act_dim: usize) -> Result<(), EnvError> {
+    // a branch-free scan first (it vectorises; `position` alone stops to test every element and
+    // cost 12 instructions per car), then the index only when there is a bad value
+    let all_finite = actions.chunks(64).all(|c| c.iter().fold(true, |ok, a| ok & a.is_finite()));
+    if all_finite {
+        return Ok(());
+    }
     match actions.iter().position(|a| !a.is_finite()) {
         None => Ok(()),
         Some(index) => Err(EnvError::NonFiniteAction {

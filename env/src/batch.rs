@@ -208,10 +208,10 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L
         let mut qf1 = Z;
         let mut qr1 = Z;
         let mut n1 = Z;
+        let mut n2 = Z;
+        rng::normal_pairs(&mut t.rng, lanes, &mut n1, &mut n2);
         for l in 0..lanes {
-            let (a, b) = rng::normal_pair(&mut t.rng[l]);
-            n1[l] = a;
-            qr1[l] = k.road.next(t.qr[l], b);
+            qr1[l] = k.road.next(t.qr[l], n2[l]);
         }
         if k.delayed {
             // the newest sample is the look-ahead horizon, `lead` steps ahead of the front wheel;

@@ -108,9 +108,51 @@ pub fn normal_pair(state: &mut u64) -> (f64, f64) {
     (r * c, r * s)
 }
 
+/// [`normal_pair`] for the first `n` streams of `states`, into `a` and `b`: the same values,
+/// computed in passes over all the streams (the uniforms, then the radii, then the angles), so
+/// that the core overlaps many streams' long dependent chains (the `ln` and `sin`/`cos` Horner
+/// polynomials) instead of the one or two of a single stream.
+#[inline(always)]
+pub fn normal_pairs<const N: usize>(states: &mut [u64; N], n: usize, a: &mut [f64; N], b: &mut [f64; N]) {
+    let n = n.min(N);
+    let mut u2 = [0.0; N];
+    let mut r = [0.0; N];
+    for l in 0..n {
+        r[l] = next_uniform(&mut states[l]);
+        u2[l] = next_uniform(&mut states[l]);
+    }
+    for v in r[..n].iter_mut() {
+        *v = (-2.0 * ln(*v)).sqrt();
+    }
+    for l in 0..n {
+        let (s, c) = sincos_turns(u2[l]);
+        a[l] = r[l] * c;
+        b[l] = r[l] * s;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn batched_pairs_equal_single_pairs() {
+        let mut one: [u64; 64] = std::array::from_fn(|i| stream_state(5, i as u64));
+        let mut many = one;
+        for n in [64, 40, 8, 0] {
+            let (mut a, mut b) = ([9.0; 64], [9.0; 64]);
+            normal_pairs(&mut many, n, &mut a, &mut b);
+            for l in 0..64 {
+                if l < n {
+                    let (x, y) = normal_pair(&mut one[l]);
+                    assert_eq!((a[l].to_bits(), b[l].to_bits()), (x.to_bits(), y.to_bits()), "lane {l} of {n}");
+                } else {
+                    assert_eq!((a[l], b[l]), (9.0, 9.0), "lane {l} beyond {n} untouched");
+                }
+            }
+            assert_eq!(one, many, "the streams advanced alike");
+        }
+    }
 
     #[test]
     fn rewinding_repeats_the_pairs() {

@@ -81,23 +81,12 @@ struct Tile {
     qr: L,
     rng: [u64; LANES],
     wk: [L; 8],
-    // inputs held over the control period
-    u_f: L,
-    u_r: L,
-    cef: L,
-    ccf: L,
-    cer: L,
-    ccr: L,
-    ang_f: L,
-    ang_r: L,
     // outputs at the current state
     acc_b: L,
     acc_th: L,
     acc_p: L,
     // physics steps since the episode started
     steps: L,
-    /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
-    live: L,
     pending: [bool; LANES],
     // accumulators (warm-up excluded)
     sum: [L; 7],
@@ -123,19 +112,10 @@ impl Tile {
             qr: Z,
             rng: [0; LANES],
             wk: [Z; 8],
-            u_f: Z,
-            u_r: Z,
-            cef: Z,
-            ccf: Z,
-            cer: Z,
-            ccr: Z,
-            ang_f: Z,
-            ang_r: Z,
             acc_b: Z,
             acc_th: Z,
             acc_p: Z,
             steps: Z,
-            live: Z,
             pending: [false; LANES],
             sum: [Z; 7],
             sumsq: [Z; 7],
@@ -173,6 +153,23 @@ impl Tile {
     }
 }
 
+/// A tile's inputs for one step (from the actions and the control mode), held over its
+/// physics steps. Not part of [`Tile`]: a step writes them before it reads them, so they live in
+/// one scratch block per thread that stays in L1 instead of travelling with each tile's state.
+#[derive(Clone, Debug)]
+struct Held {
+    u_f: L,
+    u_r: L,
+    cef: L,
+    ccf: L,
+    cer: L,
+    ccr: L,
+    ang_f: L,
+    ang_r: L,
+    /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
+    live: L,
+}
+
 /// Constants of the hot loop, copied by value.
 #[derive(Clone, Copy, Debug)]
 struct Kernel {
@@ -195,7 +192,7 @@ struct Kernel {
 
 /// Advances every lane of a tile by one control period; writes the mean cost per lane.
 #[inline(never)]
-fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
+fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
     assert!(lanes <= LANES);
     *cost = Z;
     let p = k.plant;
@@ -237,12 +234,12 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L
         }
         for l in 0..lanes {
             let inp = StrutInput {
-                u_f: t.u_f[l],
-                u_r: t.u_r[l],
-                c_ext_f: t.cef[l],
-                c_comp_f: t.ccf[l],
-                c_ext_r: t.cer[l],
-                c_comp_r: t.ccr[l],
+                u_f: u.u_f[l],
+                u_r: u.u_r[l],
+                c_ext_f: u.cef[l],
+                c_comp_f: u.ccf[l],
+                c_ext_r: u.cer[l],
+                c_comp_r: u.ccr[l],
             };
             let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
             let (q0f, q0r) = (t.qf[l], t.qr[l]);
@@ -282,7 +279,7 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L
             }
             let steps = t.steps[l] + 1.0;
             t.steps[l] = steps;
-            let m = if steps > k.warmup { t.live[l] } else { 0.0 };
+            let m = if steps > k.warmup { u.live[l] } else { 0.0 };
             for i in 0..7 {
                 t.sum[i][l] += m * y[i];
                 t.sumsq[i][l] += m * y[i] * y[i];
@@ -291,12 +288,12 @@ fn advance_tile(t: &mut Tile, k: &Kernel, pos: usize, lanes: usize, cost: &mut L
             t.aw_sq[l] += m * aw * aw;
             let lift = if f.f_tf > k.static_f || f.f_tr > k.static_r { m } else { 0.0 };
             t.liftoff[l] += lift;
-            t.fsq_f[l] += m * t.u_f[l] * t.u_f[l];
-            t.fsq_r[l] += m * t.u_r[l] * t.u_r[l];
-            let pk = t.u_f[l].abs().max(t.u_r[l].abs()) * m;
+            t.fsq_f[l] += m * u.u_f[l] * u.u_f[l];
+            t.fsq_r[l] += m * u.u_r[l] * u.u_r[l];
+            let pk = u.u_f[l].abs().max(u.u_r[l].abs()) * m;
             t.peak[l] = t.peak[l].max(pk);
-            t.ang_sum_f[l] += m * t.ang_f[l];
-            t.ang_sum_r[l] += m * t.ang_r[l];
+            t.ang_sum_f[l] += m * u.ang_f[l];
+            t.ang_sum_r[l] += m * u.ang_r[l];
             t.samples[l] += m;
         }
     }
@@ -679,6 +676,7 @@ impl BatchEnv {
     fn step_chunk(tiles: &mut [Tile], out: ChunkOut<'_>, d: &Derived, cfg: &Config, od: usize, pos: usize) {
         let k = &d.kernel;
         let cars = out.rewards.len();
+        let mut u = Held { u_f: Z, u_r: Z, cef: Z, ccf: Z, cer: Z, ccr: Z, ang_f: Z, ang_r: Z, live: Z };
         for (ti, t) in tiles.iter_mut().enumerate() {
             let base = ti * LANES;
             let real = cars.saturating_sub(base).min(LANES);
@@ -692,39 +690,39 @@ impl BatchEnv {
             }
             // branch-free so that it vectorises (the `if` form took 6 instructions per car)
             for l in 0..lanes {
-                t.live[l] = ((l < real) & !t.pending[l]) as u8 as f64;
+                u.live[l] = ((l < real) & !t.pending[l]) as u8 as f64;
             }
             let (pe, pc) = d.passive_c;
             match cfg.control.mode {
                 ControlMode::Active | ControlMode::Passive => {
                     let fmax = if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 };
                     for l in 0..lanes {
-                        t.u_f[l] = af[l] * fmax;
-                        t.u_r[l] = ar[l] * fmax;
-                        t.cef[l] = pe;
-                        t.ccf[l] = pc;
-                        t.cer[l] = pe;
-                        t.ccr[l] = pc;
-                        t.ang_f[l] = d.passive_angle;
-                        t.ang_r[l] = d.passive_angle;
+                        u.u_f[l] = af[l] * fmax;
+                        u.u_r[l] = ar[l] * fmax;
+                        u.cef[l] = pe;
+                        u.ccf[l] = pc;
+                        u.cer[l] = pe;
+                        u.ccr[l] = pc;
+                        u.ang_f[l] = d.passive_angle;
+                        u.ang_r[l] = d.passive_angle;
                     }
                 }
                 ControlMode::SemiActive => {
                     for l in 0..lanes {
                         let (cf, cr) = (d.semi.average(af[l]), d.semi.average(ar[l]));
-                        t.u_f[l] = 0.0;
-                        t.u_r[l] = 0.0;
-                        t.cef[l] = cf * d.semi.ext_ratio;
-                        t.ccf[l] = cf * d.semi.comp_ratio;
-                        t.cer[l] = cr * d.semi.ext_ratio;
-                        t.ccr[l] = cr * d.semi.comp_ratio;
-                        t.ang_f[l] = stepper_angle_deg(cf);
-                        t.ang_r[l] = stepper_angle_deg(cr);
+                        u.u_f[l] = 0.0;
+                        u.u_r[l] = 0.0;
+                        u.cef[l] = cf * d.semi.ext_ratio;
+                        u.ccf[l] = cf * d.semi.comp_ratio;
+                        u.cer[l] = cr * d.semi.ext_ratio;
+                        u.ccr[l] = cr * d.semi.comp_ratio;
+                        u.ang_f[l] = stepper_angle_deg(cf);
+                        u.ang_r[l] = stepper_angle_deg(cr);
                     }
                 }
             }
             let mut cost = Z;
-            advance_tile(t, k, pos, lanes, &mut cost);
+            advance_tile(t, &u, k, pos, lanes, &mut cost);
             let end_pos = (pos + k.substeps) % k.hist_len;
             // flags, branch-free over the tile: a non-finite state or a displacement beyond the limit
             let mut term = [false; LANES];

@@ -54,6 +54,7 @@ use crate::team::Team;
 use halfcar_protocol::{check_actions_finite, check_step_buffers, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
+use std::cell::RefCell;
 use std::sync::Mutex;
 
 /// Cars per tile. The kernel is written lane by lane over a tile; LLVM vectorises the lane loops.
@@ -674,9 +675,26 @@ struct ChunkOut<'a> {
 
 impl BatchEnv {
     fn step_chunk(tiles: &mut [Tile], out: ChunkOut<'_>, d: &Derived, cfg: &Config, od: usize, pos: usize) {
+        thread_local! {
+            // this thread's `Held` block, reused by every step (zeroing a fresh one per call cost
+            // ~50 ns, a sixth of a one-car step)
+            static HELD: RefCell<Held> =
+                const { RefCell::new(Held { u_f: Z, u_r: Z, cef: Z, ccf: Z, cer: Z, ccr: Z, ang_f: Z, ang_r: Z, live: Z }) };
+        }
+        HELD.with(|u| Self::step_chunk_with(tiles, out, d, cfg, od, pos, &mut u.borrow_mut()));
+    }
+
+    fn step_chunk_with(
+        tiles: &mut [Tile],
+        out: ChunkOut<'_>,
+        d: &Derived,
+        cfg: &Config,
+        od: usize,
+        pos: usize,
+        u: &mut Held,
+    ) {
         let k = &d.kernel;
         let cars = out.rewards.len();
-        let mut u = Held { u_f: Z, u_r: Z, cef: Z, ccf: Z, cer: Z, ccr: Z, ang_f: Z, ang_r: Z, live: Z };
         for (ti, t) in tiles.iter_mut().enumerate() {
             let base = ti * LANES;
             let real = cars.saturating_sub(base).min(LANES);
@@ -722,7 +740,7 @@ impl BatchEnv {
                 }
             }
             let mut cost = Z;
-            advance_tile(t, &u, k, pos, lanes, &mut cost);
+            advance_tile(t, u, k, pos, lanes, &mut cost);
             let end_pos = (pos + k.substeps) % k.hist_len;
             // flags, branch-free over the tile: a non-finite state or a displacement beyond the limit
             let mut term = [false; LANES];

@@ -58,7 +58,7 @@ use std::cell::RefCell;
 use std::sync::Mutex;
 
 /// Cars per tile. The kernel is written lane by lane over a tile; LLVM vectorises the lane loops.
-/// A tile (~30 KB of state) fits L1, and 64 independent lanes give the out-of-order core enough
+/// A tile (~24 KB of state: 48 per-car arrays of f64) fits L1, and 64 independent lanes give the out-of-order core enough
 /// independent chains to overlap RK4's dependent stages (8-lane tiles: 13.1 M car-steps/s per
 /// thread against 16.7 M for 64 lanes, best-of loop at N = 64 on the loaded development VM).
 pub const LANES: usize = 64;

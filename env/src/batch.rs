@@ -819,10 +819,8 @@ impl VecEnv for BatchEnv {
                 truncated: out.truncated,
             };
             Self::step_chunk(&mut self.tiles, chunk, d, cfg, od, pos);
-        } else if rayon::current_thread_index().is_none() {
-            // called from outside any rayon pool: the env's own team (see `team`), which spares
-            // the two thread wake-ups per call that handing the step to rayon costs
-            let chunks: Vec<Mutex<Option<(&mut [Tile], ChunkOut<'_>)>>> = self
+        } else {
+            let work: Vec<(&mut [Tile], ChunkOut<'_>)> = self
                 .tiles
                 .chunks_mut(TILES_PER_CHUNK)
                 .zip(actions.chunks(CHUNK_CARS * 2))
@@ -831,27 +829,22 @@ impl VecEnv for BatchEnv {
                 .zip(out.terminated.chunks_mut(CHUNK_CARS))
                 .zip(out.truncated.chunks_mut(CHUNK_CARS))
                 .map(|(((((tiles, actions), obs), rewards), terminated), truncated)| {
-                    Mutex::new(Some((tiles, ChunkOut { actions, obs, rewards, terminated, truncated })))
+                    (tiles, ChunkOut { actions, obs, rewards, terminated, truncated })
                 })
                 .collect();
-            Team::global().run(chunks.len(), &|i| {
-                let work = chunks[i].lock().unwrap_or_else(|e| e.into_inner()).take();
-                if let Some((tiles, chunk)) = work {
-                    Self::step_chunk(tiles, chunk, d, cfg, od, pos);
-                }
-            });
-        } else {
-            self.tiles
-                .par_chunks_mut(TILES_PER_CHUNK)
-                .zip(actions.par_chunks(CHUNK_CARS * 2))
-                .zip(out.obs.par_chunks_mut(CHUNK_CARS * od))
-                .zip(out.rewards.par_chunks_mut(CHUNK_CARS))
-                .zip(out.terminated.par_chunks_mut(CHUNK_CARS))
-                .zip(out.truncated.par_chunks_mut(CHUNK_CARS))
-                .for_each(|(((((tiles, actions), obs), rewards), terminated), truncated)| {
-                    let chunk = ChunkOut { actions, obs, rewards, terminated, truncated };
-                    Self::step_chunk(tiles, chunk, d, cfg, od, pos);
+            if rayon::current_thread_index().is_none() {
+                // called from outside any rayon pool: the env's own team (see `team`), which
+                // spares the two thread wake-ups per call that handing the step to rayon costs
+                let work: Vec<Mutex<Option<_>>> = work.into_iter().map(|w| Mutex::new(Some(w))).collect();
+                Team::global().run(work.len(), &|i| {
+                    let w = work[i].lock().unwrap_or_else(|e| e.into_inner()).take();
+                    if let Some((tiles, chunk)) = w {
+                        Self::step_chunk(tiles, chunk, d, cfg, od, pos);
+                    }
                 });
+            } else {
+                work.into_par_iter().for_each(|(tiles, chunk)| Self::step_chunk(tiles, chunk, d, cfg, od, pos));
+            }
         }
         self.pos = (self.pos + self.d.kernel.substeps) % self.d.kernel.hist_len;
         Ok(())

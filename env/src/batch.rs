@@ -58,8 +58,8 @@ use std::cell::RefCell;
 use std::sync::Mutex;
 
 /// Cars per tile. The kernel is written lane by lane over a tile; LLVM vectorises the lane loops.
-/// A tile (~24 KB of state: 48 per-car arrays of f64) fits L1, and 64 independent lanes give the out-of-order core enough
-/// independent chains to overlap RK4's dependent stages (8-lane tiles: 13.1 M car-steps/s per
+/// A tile (~24 KB of state: 48 per-car arrays of f64) fits L1, and 64 independent lanes give the
+/// out-of-order core enough independent chains to overlap RK4's dependent stages (8-lane tiles: 13.1 M car-steps/s per
 /// thread against 16.7 M for 64 lanes, best-of loop at N = 64 on the loaded development VM).
 pub const LANES: usize = 64;
 /// The lane count of a partial tile is rounded up to this (one vector of f64s or two).

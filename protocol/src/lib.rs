@@ -45,10 +45,10 @@
 //!
 //! Waiting: each side busy-polls until the `spin_until_ns` it advertises (CLOCK_MONOTONIC; the
 //! first 5 µs on the CPU, then yielding it between polls, so that a waiting side does not slow a
-//! multi-threaded step on a 2-core machine), then blocks on its wake event in slices of ≤ 100 ms; a sender notifies the peer unless the peer's
-//! advertised spin deadline is more than 20 µs away. Liveness: clients check the server's node
-//! between blocking slices; the server cleans dead nodes and reclaims sessions without a client
-//! port every 100 ms.
+//! multi-threaded step on a 2-core machine), then blocks on its wake event in slices of ≤ 100 ms;
+//! a sender notifies the peer unless the peer's advertised spin deadline is more than 20 µs away.
+//! Liveness: clients check the server's node between blocking slices; the server cleans dead
+//! nodes and reclaims sessions without a client port every 100 ms.
 #![warn(missing_docs)]
 
 pub mod client;

@@ -41,6 +41,8 @@ struct Shared {
     /// Workers that have finished the current epoch.
     done: AtomicUsize,
     panicked: AtomicBool,
+    /// Set by `Drop`: workers leave at the next epoch instead of running a job.
+    shutdown: AtomicBool,
     sleepers: AtomicUsize,
     lock: Mutex<()>,
     wake: Condvar,
@@ -98,6 +100,9 @@ fn worker(s: Arc<Shared>) {
     loop {
         wait_until(|| s.epoch.load(SeqCst) != seen, Some(&s));
         seen = s.epoch.load(SeqCst);
+        if s.shutdown.load(SeqCst) {
+            return;
+        }
         // SAFETY: the caller stored a pointer to a live `Job` before bumping the epoch and keeps
         // it alive until `done` counts this worker (below).
         let job: Job<'_> = unsafe { *(s.job.load(Acquire) as *const Job<'_>) };
@@ -117,6 +122,7 @@ impl Team {
             next: AtomicUsize::new(0),
             done: AtomicUsize::new(0),
             panicked: AtomicBool::new(false),
+            shutdown: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
             lock: Mutex::new(()),
             wake: Condvar::new(),
@@ -174,6 +180,17 @@ impl Team {
     }
 }
 
+impl Drop for Team {
+    /// Lets the workers end (the process's global team is never dropped; a test's team is).
+    fn drop(&mut self) {
+        let s = &*self.shared;
+        s.shutdown.store(true, SeqCst);
+        s.epoch.fetch_add(1, SeqCst);
+        let _g = s.lock.lock().unwrap_or_else(|e| e.into_inner());
+        s.wake.notify_all();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +227,14 @@ mod tests {
             count.fetch_add(1, Relaxed);
         });
         assert_eq!(count.load(Relaxed), 16);
+        // dropping the team ends its sleeping worker
+        let shared = team.shared.clone();
+        drop(team);
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Arc::strong_count(&shared) > 1 {
+            assert!(Instant::now() < deadline, "the worker did not end within 10 s of the drop");
+            std::thread::sleep(SPIN);
+        }
     }
 
     #[test]

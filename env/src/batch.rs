@@ -62,8 +62,6 @@ use std::sync::Mutex;
 /// out-of-order core enough independent chains to overlap RK4's dependent stages (8-lane tiles: 13.1 M car-steps/s per
 /// thread against 16.7 M for 64 lanes, best-of loop at N = 64 on the loaded development VM).
 pub const LANES: usize = 64;
-/// The lane count of a partial tile is rounded up to this (one vector of f64s or two).
-const LANE_GRAIN: usize = 8;
 /// Tiles per parallel work item (256 cars): the grain of the rayon split.
 const TILES_PER_CHUNK: usize = 4;
 /// Cars per parallel work item.
@@ -698,7 +696,9 @@ impl BatchEnv {
         for (ti, t) in tiles.iter_mut().enumerate() {
             let base = ti * LANES;
             let real = cars.saturating_sub(base).min(LANES);
-            let lanes = real.div_ceil(LANE_GRAIN) * LANE_GRAIN;
+            // a partial tile computes its real lanes only (rounding N = 1 up to 8 lanes made its
+            // step 305-313 ns against 221-233 ns, criterion `step/default/1`)
+            let lanes = real;
             // actions, clipped and zero-padded to the tile
             let mut af = Z;
             let mut ar = Z;

@@ -14,6 +14,16 @@ use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use std::time::{Duration, Instant};
 
 type DataClient = Client<ipc::Service, [f32], RequestHeader, [f32], ResponseHeader>;
+type DataRequest = iceoryx2::request_mut_uninit::RequestMutUninit<
+    ipc::Service,
+    [std::mem::MaybeUninit<f32>],
+    RequestHeader,
+    [f32],
+    ResponseHeader,
+>;
+type DataPending =
+    iceoryx2::pending_response::PendingResponse<ipc::Service, [f32], RequestHeader, [f32], ResponseHeader>;
+type DataResponse = iceoryx2::response::Response<ipc::Service, [f32], ResponseHeader>;
 
 /// The results of a [`RemoteEnv::step_view`], borrowed from shared memory: the layouts of
 /// [`StepBuffers`] (row-major observations, one reward and one flag byte per car).
@@ -208,6 +218,12 @@ pub struct RemoteEnv {
     seq: u64,
     closed: bool,
     gone: bool,
+    /// A request of the step's length, loaned while the previous step's response was awaited.
+    next_request: Option<DataRequest>,
+    /// The previous call's response and its request, released while the next one is awaited:
+    /// both releases (and the loan above) cost shared-memory round trips to the server's cache
+    /// lines, ~0.3-0.4 µs of an N = 1 round trip when done between the calls (bench-ipc).
+    previous: Option<(DataResponse, DataPending)>,
 }
 
 impl std::fmt::Debug for RemoteEnv {
@@ -288,6 +304,8 @@ impl RemoteEnv {
             seq: 0,
             closed: false,
             gone: false,
+            next_request: None,
+            previous: None,
         })
     }
 
@@ -375,9 +393,13 @@ impl RemoteEnv {
         self.seq += 1;
         let start = Instant::now();
         let spin_until = now_ns() + self.opts.spin.as_nanos() as u64;
-        let mut req = match self.client.loan_slice_uninit(payload.len()) {
-            Ok(r) => r,
-            Err(e) => return Err(self.failure("loaning a request", e)),
+        let preloaned = self.next_request.take().filter(|_| payload.len() == self.layout.request_len());
+        let mut req = match preloaned {
+            Some(r) => r,
+            None => match self.client.loan_slice_uninit(payload.len()) {
+                Ok(r) => r,
+                Err(e) => return Err(self.failure("loaning a request", e)),
+            },
         };
         *req.user_header_mut() = RequestHeader {
             version: self.version,
@@ -396,6 +418,12 @@ impl RemoteEnv {
                 return Err(self.failure("notifying the server", e));
             }
         }
+        // while the server works: release the previous response, loan the next step's request
+        // (a failed loan is retried at the next call, where its error is reported)
+        self.previous = None;
+        if op == op::STEP || op == op::RESET {
+            self.next_request = self.client.loan_slice_uninit(self.layout.request_len()).ok();
+        }
         let spin_end = start + self.opts.spin;
         // an N = 1 round trip (~2.5 µs) completes within the pure spin; past it the client
         // yields its core between polls: a pure spinner would take a core from the server's
@@ -406,9 +434,7 @@ impl RemoteEnv {
         let mut next_check = spin_end + MAX_BLOCK;
         loop {
             if let Some(r) = pending.receive().map_err(|e| transport("receiving a response", e))? {
-                let h = *r.user_header();
-                self.check_response(&h)?;
-                return read(&h, r.payload());
+                return self.finish(r, pending, read);
             }
             let now = Instant::now();
             if now < spin_end {
@@ -422,9 +448,7 @@ impl RemoteEnv {
             // blocking phase: one more poll happened above; now wait on the event, in slices
             if now >= next_check || !pending.is_connected() {
                 if let Some(r) = pending.receive().map_err(|e| transport("receiving a response", e))? {
-                    let h = *r.user_header();
-                    self.check_response(&h)?;
-                    return read(&h, r.payload());
+                    return self.finish(r, pending, read);
                 }
                 if !pending.is_connected() || !node_alive(self.node.config(), self.server_node_id) {
                     self.gone = true;
@@ -448,6 +472,21 @@ impl RemoteEnv {
 }
 
 impl RemoteEnv {
+    /// Checks the response to the request just sent and reads it; keeps both for release during
+    /// the next call.
+    fn finish<T>(
+        &mut self,
+        r: DataResponse,
+        pending: DataPending,
+        read: impl FnOnce(&ResponseHeader, &[f32]) -> Result<T, EnvError>,
+    ) -> Result<T, EnvError> {
+        let h = *r.user_header();
+        self.check_response(&h)?;
+        let out = read(&h, r.payload());
+        self.previous = Some((r, pending));
+        out
+    }
+
     /// Every response answers the request just sent: its `seq` is the request's (a lost or
     /// duplicated step would show here), then its status.
     fn check_response(&mut self, h: &ResponseHeader) -> Result<(), EnvError> {
@@ -547,6 +586,8 @@ impl VecEnv for RemoteEnv {
         }
         let r = self.call(op::CLOSE, 0, &[], |_, _| Ok(()));
         self.closed = true;
+        self.previous = None;
+        self.next_request = None;
         r
     }
 }

@@ -478,7 +478,9 @@ impl Server {
             .response_user_header::<ResponseHeader>()
             .max_clients(1)
             .max_servers(1)
-            .max_active_requests_per_client(1)
+            // two: the client sends a step while it still holds the previous response (released
+            // during the wait, see `RemoteEnv`)
+            .max_active_requests_per_client(2)
             .max_response_buffer_size(1)
             .max_loaned_requests(1)
             .create()

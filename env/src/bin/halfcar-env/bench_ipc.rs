@@ -273,22 +273,30 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     for &n in &a.cars {
         let mut local = BatchEnv::new(config.clone(), n)?;
-        let mut remote = RemoteEnv::connect(&name, Some(json.clone()), n, RemoteEnvOptions::default())?;
-        let mut viewed = RemoteEnv::connect(&name, Some(json.clone()), n, RemoteEnvOptions::default())?;
         let labels = ["local", "ipc", "ipc-view"];
         let mut pooled: [(u64, Duration, Vec<f64>); 3] = Default::default();
+        let per_round = a.seconds / a.rounds.max(1) as f64;
         for _ in 0..a.rounds.max(1) {
-            let envs =
-                [Stepper::Copy(&mut local), Stepper::Copy(&mut remote as &mut dyn VecEnv), Stepper::View(&mut viewed)];
-            for (i, env) in envs.into_iter().enumerate() {
-                let s = measure(env, a.seconds / a.rounds.max(1) as f64)?;
-                pooled[i].0 += s.steps;
-                pooled[i].1 += s.total;
-                pooled[i].2.extend(s.lat);
+            // each remote row has the server to itself, as one client would: a second open
+            // session costs every request a poll of its port (~0.1-0.2 µs at N = 1)
+            for (i, pool) in pooled.iter_mut().enumerate() {
+                let s = if i == 0 {
+                    measure(Stepper::Copy(&mut local), per_round)?
+                } else {
+                    let mut remote = RemoteEnv::connect(&name, Some(json.clone()), n, RemoteEnvOptions::default())?;
+                    let s = if i == 1 {
+                        measure(Stepper::Copy(&mut remote as &mut dyn VecEnv), per_round)?
+                    } else {
+                        measure(Stepper::View(&mut remote), per_round)?
+                    };
+                    remote.close()?;
+                    s
+                };
+                pool.0 += s.steps;
+                pool.1 += s.total;
+                pool.2.extend(s.lat);
             }
         }
-        remote.close()?;
-        viewed.close()?;
         let mut rate = [0.0; 3];
         for (i, label) in labels.iter().enumerate() {
             let (steps, total, lat) = &mut pooled[i];

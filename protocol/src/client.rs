@@ -222,8 +222,11 @@ pub struct RemoteEnv {
     next_request: Option<DataRequest>,
     /// The previous call's response and its request, released while the next one is awaited:
     /// both releases (and the loan above) cost shared-memory round trips to the server's cache
-    /// lines, ~0.3-0.4 µs of an N = 1 round trip when done between the calls (bench-ipc).
+    /// lines, ~0.3-0.4 µs of an N = 1 round trip when done between the calls (a bare-echo probe).
     previous: Option<(DataResponse, DataPending)>,
+    /// Whether the session service allows the second active request that releasing `previous`
+    /// during the wait needs.
+    defer_release: bool,
 }
 
 impl std::fmt::Debug for RemoteEnv {
@@ -272,6 +275,9 @@ impl RemoteEnv {
             .response_user_header::<ResponseHeader>()
             .open()
             .map_err(|e| transport(&format!("opening {}", r.service), e))?;
+        // a server that allows one active request (an older build) gets the previous response
+        // released before the next request is sent
+        let defer_release = svc.static_config().max_active_requests_per_client() >= 2;
         let client = svc
             .client_builder()
             .initial_max_slice_len(r.request_len.max(1))
@@ -306,6 +312,7 @@ impl RemoteEnv {
             gone: false,
             next_request: None,
             previous: None,
+            defer_release,
         })
     }
 
@@ -393,6 +400,9 @@ impl RemoteEnv {
         self.seq += 1;
         let start = Instant::now();
         let spin_until = now_ns() + self.opts.spin.as_nanos() as u64;
+        if !self.defer_release {
+            self.previous = None;
+        }
         let preloaned = self.next_request.take().filter(|_| payload.len() == self.layout.request_len());
         let mut req = match preloaned {
             Some(r) => r,
@@ -425,7 +435,7 @@ impl RemoteEnv {
             self.next_request = self.client.loan_slice_uninit(self.layout.request_len()).ok();
         }
         let spin_end = start + self.opts.spin;
-        // an N = 1 round trip (~2.5 µs) completes within the pure spin; past it the client
+        // an N = 1 round trip (~2 µs) completes within the pure spin; past it the client
         // yields its core between polls: a pure spinner would take a core from the server's
         // 2-thread step of a large batch (measured at 4096 cars: 20 µs of pure spin on both sides
         // made the remote step 136-142 µs median, 5 µs 109-114 µs, against 84 µs in-process)

@@ -42,6 +42,10 @@ pub struct ServerOptions {
     pub spin: Duration,
     /// A session whose client never connects is reclaimed after this long (default 10 s).
     pub connect_grace: Duration,
+    /// Active requests a session's client may hold (default 2, see WIRE.md); 1 is what servers
+    /// before 2026-12-16 allowed (tests of the client against such a server).
+    #[doc(hidden)]
+    pub session_active_requests: usize,
 }
 
 impl Default for ServerOptions {
@@ -52,6 +56,7 @@ impl Default for ServerOptions {
             max_cars: 65_536,
             spin: Duration::from_millis(2),
             connect_grace: Duration::from_secs(10),
+            session_active_requests: 2,
         }
     }
 }
@@ -480,7 +485,7 @@ impl Server {
             .max_servers(1)
             // two: the client sends a step while it still holds the previous response (released
             // during the wait, see `RemoteEnv`)
-            .max_active_requests_per_client(2)
+            .max_active_requests_per_client(self.opts.session_active_requests.max(1))
             .max_response_buffer_size(1)
             .max_loaned_requests(1)
             .create()

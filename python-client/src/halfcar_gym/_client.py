@@ -123,6 +123,7 @@ class Session:
         self._closed = True
         self._gone = False
         self._held: list[Any] = []
+        self._defer_release = False
         self._views: dict[tuple[int, int], np.ndarray] = {}
         # ctypes header views by address (request and response headers live at distinct addresses)
         self._headers: dict[int, Any] = {}
@@ -168,6 +169,9 @@ class Session:
                 .open()
             )
             self._svc = svc
+            # release the previous response while the next one is awaited when the session allows
+            # a second active request (servers before 2026-12-16 allow one: release first)
+            self._defer_release = svc.static_config.max_active_requests_per_client >= 2
             self._client = svc.client_builder().initial_max_slice_len(max(self.request_len, 1)).create()
             # the raw binding, without the typing checks of the Python wrapper (hot path)
             self._loan = getattr(self._client, "__loan_slice_uninit", self._client.loan_slice_uninit)
@@ -300,7 +304,8 @@ class Session:
             raise ServerGoneError(_gone_message(self.name, self.server_pid))
         if self._closed:
             raise HalfCarError(f"session on server `{self.name}` is closed: create a new env")
-        self.release()
+        if not self._defer_release:
+            self.release()
         self._seq += 1
         k = 0 if payload is None else payload.size
         now = time.monotonic_ns()
@@ -329,6 +334,8 @@ class Session:
             pending = (init() if init is not None else req.assume_init()).send()
             if now + w.NOTIFY_MARGIN_NS >= self._server_spin_until:
                 self._notifier.notify()
+            # while the server works (a no-op when released above)
+            self.release()
         except HalfCarError:
             raise
         except Exception as e:

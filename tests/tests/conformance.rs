@@ -27,10 +27,20 @@ fn remote_env_conforms() {
 /// release first. The whole suite against such a server, run in this process.
 #[test]
 fn remote_env_conforms_with_a_one_request_server() {
+    /// Stops and joins the server thread, also when the suite panics (its shared memory is removed).
+    struct Running(Arc<AtomicBool>, Option<std::thread::JoinHandle<()>>);
+    impl Drop for Running {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Relaxed);
+            if let Some(h) = self.1.take() {
+                let _ = h.join();
+            }
+        }
+    }
     let name = unique_name("conformance-one-request");
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    let server = {
+    let thread = {
         let (name, stop) = (name.clone(), stop.clone());
         std::thread::spawn(move || {
             let opts = ServerOptions { name, session_active_requests: 1, ..Default::default() };
@@ -39,11 +49,10 @@ fn remote_env_conforms_with_a_one_request_server() {
             server.run(&stop).expect("server run");
         })
     };
-    ready_rx.recv_timeout(Duration::from_secs(30)).expect("the in-process server did not start within 30 s");
+    let _running = Running(stop, Some(thread));
+    ready_rx.recv_timeout(Duration::from_secs(30)).expect("the in-process server did not start (30 s)");
     let opts = RemoteEnvOptions { timeout: Duration::from_secs(30), ..Default::default() };
     conformance_suite(&mut |c, n| {
         Box::new(RemoteEnv::connect(&name, Some(config_json(c)), n, opts.clone()).unwrap()) as Box<dyn VecEnv>
     });
-    stop.store(true, Ordering::Relaxed);
-    server.join().expect("server thread");
 }

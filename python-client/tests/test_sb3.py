@@ -9,6 +9,7 @@ sb3 = pytest.importorskip("stable_baselines3")
 
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env as _unused  # noqa: F401
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecMonitor
 
 from halfcar_gym import HalfCarVectorEnv
@@ -77,6 +78,8 @@ def test_ppo_learns_on_the_vecenv() -> None:
             device="cpu",
             verbose=0,
         )
+        # no output formats: SB3's default logger would leave an empty /tmp/SB3-<time> per run
+        model.set_logger(Logger(folder=None, output_formats=[]))
         before = mean_reward(eval_env, lambda o: model.predict(o, deterministic=False)[0])
         model.learn(total_timesteps=6144)
         stochastic = mean_reward(eval_env, lambda o: model.predict(o, deterministic=False)[0])

@@ -167,7 +167,12 @@ struct Held {
     ang_r: L,
     /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
     live: L,
+    /// the observations of a tile, channel-major, before [`transpose_rows`] writes them as rows
+    obs: ObsBlock,
 }
+
+/// Channel-major scratch for a tile's observations (`sensors` and `full`).
+type ObsBlock = [[f32; LANES]; 12];
 
 /// Constants of the hot loop, copied by value.
 #[derive(Clone, Copy, Debug)]
@@ -528,6 +533,7 @@ impl BatchEnv {
         }
         self.pos = 0;
         let k = self.d.kernel;
+        let mut block: ObsBlock = [[0.0; LANES]; 12];
         for (ti, t) in self.tiles.iter_mut().enumerate() {
             for l in 0..LANES {
                 let car = ti * LANES + l;
@@ -537,7 +543,15 @@ impl BatchEnv {
             }
             let base = ti * LANES;
             let real = n.saturating_sub(base).min(LANES);
-            write_obs(t, real, self.config.observation, &self.d, 0, &mut obs[base * od..(base + real) * od]);
+            write_obs(
+                t,
+                real,
+                self.config.observation,
+                &self.d,
+                0,
+                &mut obs[base * od..(base + real) * od],
+                &mut block,
+            );
         }
         self.is_reset = true;
         Ok(())
@@ -587,7 +601,15 @@ fn sensors(t: &Tile, l: usize, p: &Plant) -> [f64; 9] {
 
 /// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road
 /// horizon is in history slot `newest`.
-fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, d: &Derived, newest: usize, out: &mut [f32]) {
+fn write_obs(
+    t: &Tile,
+    real: usize,
+    preset: ObservationPreset,
+    d: &Derived,
+    newest: usize,
+    out: &mut [f32],
+    block: &mut ObsBlock,
+) {
     let (k, inv) = (&d.kernel, &d.inv_scales[..]);
     let p = &k.plant;
     let od = inv.len();
@@ -601,24 +623,25 @@ fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, d: &Derived, newe
         }
         ObservationPreset::Sensors => {
             let inv: &[f64; 9] = inv.try_into().expect("9 sensor channels");
-            for (l, row) in out.chunks_exact_mut(9).enumerate() {
-                let row: &mut [f32; 9] = row.try_into().unwrap();
+            let block: &mut [[f32; LANES]; 9] = (&mut block[..9]).try_into().unwrap();
+            for l in 0..real {
                 let v = sensors(t, l, p);
                 for i in 0..9 {
-                    row[i] = (v[i] * inv[i]) as f32;
+                    block[i][l] = (v[i] * inv[i]) as f32;
                 }
             }
+            transpose_rows(block, real, out);
         }
         ObservationPreset::Full => {
             let inv: &[f64; 12] = inv.try_into().expect("12 state channels");
-            for (l, row) in out.chunks_exact_mut(12).enumerate() {
-                let row: &mut [f32; 12] = row.try_into().unwrap();
+            for l in 0..real {
                 for i in 0..10 {
-                    row[i] = (x[i][l] * inv[i]) as f32;
+                    block[i][l] = (x[i][l] * inv[i]) as f32;
                 }
-                row[10] = (t.qf[l] * inv[10]) as f32;
-                row[11] = (t.qr[l] * inv[11]) as f32;
+                block[10][l] = (t.qf[l] * inv[10]) as f32;
+                block[11][l] = (t.qr[l] * inv[11]) as f32;
             }
+            transpose_rows(block, real, out);
         }
         ObservationPreset::Preview | ObservationPreset::PreviewState | ObservationPreset::FullPreview => {
             // the mechanical part first (the 9 sensors or the 10 states), then the road taps
@@ -662,6 +685,29 @@ fn write_obs(t: &Tile, real: usize, preset: ObservationPreset, d: &Derived, newe
     }
 }
 
+/// The row-major observations `out[l·C + i] = block[i][l]` of the first `real` lanes, from a
+/// channel-major block (which the lane loops fill with vector stores). Eight rows at a time are one
+/// contiguous run of 8·C values that LLVM writes with vector moves; writing the rows straight
+/// from the lane loop made it emit AVX-512 scatters, 14 % of a `sensors` step at N = 256 (perf).
+#[inline(always)]
+fn transpose_rows<const C: usize>(block: &[[f32; LANES]; C], real: usize, out: &mut [f32]) {
+    debug_assert_eq!(out.len(), real * C);
+    let mut groups = out.chunks_exact_mut(8 * C);
+    for (g, dst) in (&mut groups).enumerate() {
+        for r in 0..8 {
+            for i in 0..C {
+                dst[C * r + i] = block[i][8 * g + r];
+            }
+        }
+    }
+    let done = real / 8 * 8;
+    for (r, row) in groups.into_remainder().chunks_exact_mut(C).enumerate() {
+        for i in 0..C {
+            row[i] = block[i][done + r];
+        }
+    }
+}
+
 /// Everything one chunk of cars needs for a step.
 struct ChunkOut<'a> {
     actions: &'a [f32],
@@ -676,8 +722,20 @@ impl BatchEnv {
         thread_local! {
             // this thread's `Held` block, reused by every step (zeroing a fresh one per call cost
             // ~50 ns, a sixth of a one-car step)
-            static HELD: RefCell<Held> =
-                const { RefCell::new(Held { u_f: Z, u_r: Z, cef: Z, ccf: Z, cer: Z, ccr: Z, ang_f: Z, ang_r: Z, live: Z }) };
+            static HELD: RefCell<Held> = const {
+                RefCell::new(Held {
+                    u_f: Z,
+                    u_r: Z,
+                    cef: Z,
+                    ccf: Z,
+                    cer: Z,
+                    ccr: Z,
+                    ang_f: Z,
+                    ang_r: Z,
+                    live: Z,
+                    obs: [[0.0; LANES]; 12],
+                })
+            };
         }
         HELD.with(|u| Self::step_chunk_with(tiles, out, d, cfg, od, pos, &mut u.borrow_mut()));
     }
@@ -783,7 +841,7 @@ impl BatchEnv {
                     t.pending[l] = true;
                 }
             }
-            write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od]);
+            write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], &mut u.obs);
         }
     }
 }

@@ -250,13 +250,14 @@ fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, co
             let (q1f, q1r) = (qf1[l], qr1[l]);
             let (qmf, qmr) = (0.5 * (q0f + q1f), 0.5 * (q0r + q1r));
             let (k1, _) = derivatives(&x, q0f, q0r, &inp, &p);
-            let x2: [f64; 10] = std::array::from_fn(|i| x[i] + h2 * k1[i]);
+            let x2: [f64; 10] = std::array::from_fn(|i| h2.mul_add(k1[i], x[i]));
             let (k2, _) = derivatives(&x2, qmf, qmr, &inp, &p);
-            let x3: [f64; 10] = std::array::from_fn(|i| x[i] + h2 * k2[i]);
+            let x3: [f64; 10] = std::array::from_fn(|i| h2.mul_add(k2[i], x[i]));
             let (k3, _) = derivatives(&x3, qmf, qmr, &inp, &p);
-            let x4: [f64; 10] = std::array::from_fn(|i| x[i] + h * k3[i]);
+            let x4: [f64; 10] = std::array::from_fn(|i| h.mul_add(k3[i], x[i]));
             let (k4, _) = derivatives(&x4, q1f, q1r, &inp, &p);
-            let xn: [f64; 10] = std::array::from_fn(|i| x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+            let xn: [f64; 10] =
+                std::array::from_fn(|i| h6.mul_add(2.0f64.mul_add(k3[i], 2.0f64.mul_add(k2[i], k1[i])) + k4[i], x[i]));
             let (dx, f) = derivatives(&xn, q1f, q1r, &inp, &p);
             for i in 0..10 {
                 t.x[i][l] = xn[i];
@@ -267,13 +268,10 @@ fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, co
             t.acc_th[l] = dx[7];
             t.acc_p[l] = dx[5];
             let y = [dx[6], dx[7], dx[5], xn[1] + p.a * xn[2] - xn[3], xn[1] - p.b * xn[2] - xn[4], f.f_tf, f.f_tr];
-            let j = k.mult[0] * y[0] * y[0]
-                + k.mult[1] * y[1] * y[1]
-                + k.mult[2] * y[2] * y[2]
-                + k.mult[3] * y[3] * y[3]
-                + k.mult[4] * y[4] * y[4]
-                + k.mult[5] * y[5] * y[5]
-                + k.mult[6] * y[6] * y[6];
+            let mut j = k.mult[0] * y[0] * y[0];
+            for i in 1..7 {
+                j = (k.mult[i] * y[i]).mul_add(y[i], j);
+            }
             cost[l] += j;
             // ISO 2631-1 Wk on the passenger acceleration
             let mut wk: [f64; 8] = std::array::from_fn(|i| t.wk[i][l]);
@@ -285,8 +283,9 @@ fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, co
             t.steps[l] = steps;
             let m = if steps > k.warmup { u.live[l] } else { 0.0 };
             for i in 0..7 {
-                t.sum[i][l] += m * y[i];
-                t.sumsq[i][l] += m * y[i] * y[i];
+                let my = m * y[i];
+                t.sum[i][l] += my;
+                t.sumsq[i][l] = my.mul_add(y[i], t.sumsq[i][l]);
             }
             t.j_sum[l] += m * j;
             t.aw_sq[l] += m * aw * aw;

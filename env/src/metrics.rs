@@ -108,9 +108,9 @@ impl WkFilter {
         let mut v = x;
         for k in 0..4 {
             let [b0, b1, b2, a1, a2] = self.coeffs[k];
-            let y = b0 * v + state[2 * k];
-            state[2 * k] = b1 * v - a1 * y + state[2 * k + 1];
-            state[2 * k + 1] = b2 * v - a2 * y;
+            let y = b0.mul_add(v, state[2 * k]);
+            state[2 * k] = b1.mul_add(v, (-a1).mul_add(y, state[2 * k + 1]));
+            state[2 * k + 1] = b2.mul_add(v, -a2 * y);
             v = y;
         }
         v

@@ -139,24 +139,28 @@ pub fn damper_force(v: f64, c_ext: f64, c_comp: f64) -> f64 {
 /// Time derivative of the 10 mechanical states (MODEL.md §2) at road `(q_f, q_r)`.
 ///
 /// Returns `(ẋ, forces)`. Written with plain scalar arithmetic so that the batched kernel, which
-/// inlines the same code, computes bit-identical results.
+/// inlines the same code, computes bit-identical results. The fused multiply-adds (`mul_add`,
+/// exactly rounded on every target) are 12 of the ~40 operations: fewer instructions and one
+/// rounding instead of two.
 #[inline(always)]
 pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plant) -> ([f64; 10], Forces) {
     let [zp, zb, th, zuf, zur, vp, vb, w, vuf, vur] = *x;
-    let f_s = p.kp * (zp - (zb + p.e * th)) + p.cp * (vp - (vb + p.e * w));
-    let d_f = zb + p.a * th - zuf;
-    let d_r = zb - p.b * th - zur;
-    let v_f = vb + p.a * w - vuf;
-    let v_r = vb - p.b * w - vur;
-    let damp_f = damper_force(v_f, inp.c_ext_f, inp.c_comp_f);
-    let damp_r = damper_force(v_r, inp.c_ext_r, inp.c_comp_r);
-    let f_f = p.kf * d_f + damp_f - inp.u_f;
-    let f_r = p.kr * d_r + damp_r - inp.u_r;
+    let f_s = p.kp.mul_add(zp - p.e.mul_add(th, zb), p.cp * (vp - p.e.mul_add(w, vb)));
+    let d_f = p.a.mul_add(th, zb) - zuf;
+    let d_r = (-p.b).mul_add(th, zb) - zur;
+    let v_f = p.a.mul_add(w, vb) - vuf;
+    let v_r = (-p.b).mul_add(w, vb) - vur;
+    let c_f = if v_f > 0.0 { inp.c_ext_f } else { inp.c_comp_f };
+    let c_r = if v_r > 0.0 { inp.c_ext_r } else { inp.c_comp_r };
+    let damp_f = c_f * v_f;
+    let damp_r = c_r * v_r;
+    let f_f = p.kf.mul_add(d_f, c_f.mul_add(v_f, -inp.u_f));
+    let f_r = p.kr.mul_add(d_r, c_r.mul_add(v_r, -inp.u_r));
     let f_tf = p.ktf * (zuf - q_f);
     let f_tr = p.ktr * (zur - q_r);
     let acc_p = -f_s * p.inv_mp;
     let acc_b = (f_s - f_f - f_r) * p.inv_mb;
-    let acc_th = (p.e * f_s - p.a * f_f + p.b * f_r) * p.inv_i;
+    let acc_th = p.b.mul_add(f_r, (-p.a).mul_add(f_f, p.e * f_s)) * p.inv_i;
     let acc_uf = (f_f - f_tf) * p.inv_muf;
     let acc_ur = (f_r - f_tr) * p.inv_mur;
     ([vp, vb, w, vuf, vur, acc_p, acc_b, acc_th, acc_uf, acc_ur], Forces { f_s, f_f, f_r, damp_f, damp_r, f_tf, f_tr })
@@ -165,14 +169,14 @@ pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plan
 /// One RK4 step of length `h` with the road moving linearly from `q0` to `q1` over the step.
 pub fn rk4_step(x: &mut [f64; 10], q0: (f64, f64), q1: (f64, f64), h: f64, inp: &StrutInput, p: &Plant) {
     let qm = (0.5 * (q0.0 + q1.0), 0.5 * (q0.1 + q1.1));
-    let add = |x: &[f64; 10], k: &[f64; 10], s: f64| -> [f64; 10] { std::array::from_fn(|i| x[i] + s * k[i]) };
+    let add = |x: &[f64; 10], k: &[f64; 10], s: f64| -> [f64; 10] { std::array::from_fn(|i| s.mul_add(k[i], x[i])) };
     let (k1, _) = derivatives(x, q0.0, q0.1, inp, p);
     let (k2, _) = derivatives(&add(x, &k1, 0.5 * h), qm.0, qm.1, inp, p);
     let (k3, _) = derivatives(&add(x, &k2, 0.5 * h), qm.0, qm.1, inp, p);
     let (k4, _) = derivatives(&add(x, &k3, h), q1.0, q1.1, inp, p);
     let h6 = h / 6.0;
     for i in 0..10 {
-        x[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        x[i] = h6.mul_add(2.0f64.mul_add(k3[i], 2.0f64.mul_add(k2[i], k1[i])) + k4[i], x[i]);
     }
 }
 

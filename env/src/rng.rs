@@ -37,6 +37,16 @@ pub fn rewind_pairs(state: &mut u64, pairs: u64) {
     *state = state.wrapping_sub(GAMMA.wrapping_mul(2 * pairs));
 }
 
+/// `c[0] + x (c[1] + x (c[2] + ...))` with fused multiply-adds.
+#[inline(always)]
+fn horner<const K: usize>(x: f64, c: &[f64; K]) -> f64 {
+    let mut p = c[K - 1];
+    for i in (0..K - 1).rev() {
+        p = p.mul_add(x, c[i]);
+    }
+    p
+}
+
 /// Natural logarithm for finite x > 0 (normal numbers), |relative error| < 2e-15, branch-free.
 #[inline(always)]
 pub fn ln(x: f64) -> f64 {
@@ -50,13 +60,9 @@ pub fn ln(x: f64) -> f64 {
     // ln(m) = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 0.1716: the series to s¹⁷ leaves < 1e-16.
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
-    let p = 1.0
-        + s2 * (1.0 / 3.0
-            + s2 * (1.0 / 5.0
-                + s2 * (1.0 / 7.0
-                    + s2 * (1.0 / 9.0
-                        + s2 * (1.0 / 11.0 + s2 * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 * (1.0 / 17.0))))))));
-    e * LN2 + 2.0 * s * p
+    let c = [1.0, 1.0 / 3.0, 1.0 / 5.0, 1.0 / 7.0, 1.0 / 9.0, 1.0 / 11.0, 1.0 / 13.0, 1.0 / 15.0, 1.0 / 17.0];
+    let p = horner(s2, &c);
+    e.mul_add(LN2, 2.0 * s * p)
 }
 
 /// `(sin 2πt, cos 2πt)` for t in [0, 1], branch-free, |error| < 1e-15.
@@ -67,23 +73,30 @@ pub fn sincos_turns(t: f64) -> (f64, f64) {
     let x = (t - 0.25 * k) * std::f64::consts::TAU;
     let x2 = x * x;
     // Taylor series to x¹⁷ / x¹⁶: the first omitted term is below 5e-18 at π/4.
-    let s = x
-        * (1.0
-            + x2 * (-1.0 / 6.0
-                + x2 * (1.0 / 120.0
-                    + x2 * (-1.0 / 5040.0
-                        + x2 * (1.0 / 362_880.0
-                            + x2 * (-1.0 / 39_916_800.0
-                                + x2 * (1.0 / 6_227_020_800.0
-                                    + x2 * (-1.0 / 1_307_674_368_000.0 + x2 * (1.0 / 355_687_428_096_000.0)))))))));
-    let c = 1.0
-        + x2 * (-0.5
-            + x2 * (1.0 / 24.0
-                + x2 * (-1.0 / 720.0
-                    + x2 * (1.0 / 40_320.0
-                        + x2 * (-1.0 / 3_628_800.0
-                            + x2 * (1.0 / 479_001_600.0
-                                + x2 * (-1.0 / 87_178_291_200.0 + x2 * (1.0 / 20_922_789_888_000.0))))))));
+    let sc = [
+        1.0,
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+        -1.0 / 1_307_674_368_000.0,
+        1.0 / 355_687_428_096_000.0,
+    ];
+    let cc = [
+        1.0,
+        -0.5,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+        -1.0 / 87_178_291_200.0,
+        1.0 / 20_922_789_888_000.0,
+    ];
+    let s = x * horner(x2, &sc);
+    let c = horner(x2, &cc);
     let q = k - 4.0 * (0.25 * k).floor(); // k mod 4, as a float in {0, 1, 2, 3}
     let (sin, cos) = if q == 0.0 {
         (s, c)

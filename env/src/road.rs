@@ -27,7 +27,7 @@ impl RoadFilter {
     /// One step from `q` with the standard normal `xi`.
     #[inline(always)]
     pub fn next(&self, q: f64, xi: f64) -> f64 {
-        self.phi * q + self.innovation * xi
+        self.phi.mul_add(q, self.innovation * xi)
     }
 }
 

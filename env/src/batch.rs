@@ -195,8 +195,31 @@ struct Kernel {
 }
 
 /// Advances every lane of a tile by one control period; writes the mean cost per lane.
+///
+/// The kernel's `mul_add`s are one instruction on a CPU with FMA and a library call without it,
+/// so a build for a target without FMA (plain x86-64, what `cargo install` and most packagers
+/// use) runs the kernel compiled for AVX2 + FMA when the CPU has them: the same IEEE operations,
+/// hence the same bits, at the speed of an `x86-64-v3` build (the software fallback steps ~15×
+/// slower).
 #[inline(never)]
 fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
+    #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
+    if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports both features the function is compiled for.
+        return unsafe { advance_tile_avx2_fma(t, u, k, pos, lanes, cost) };
+    }
+    advance_tile_body(t, u, k, pos, lanes, cost)
+}
+
+/// [`advance_tile`] compiled for AVX2 + FMA.
+#[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn advance_tile_avx2_fma(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
+    advance_tile_body(t, u, k, pos, lanes, cost)
+}
+
+#[inline(always)]
+fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
     assert!(lanes <= LANES);
     *cost = Z;
     let p = k.plant;

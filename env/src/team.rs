@@ -9,9 +9,15 @@
 //! its core to any other runnable thread while it polls), then sleeps on a condition variable, so
 //! an idle process still uses no CPU. The caller takes part in every job and never sleeps.
 //!
-//! Work items are claimed from a shared counter, so which thread runs an item varies; each item
-//! must therefore be independent of the others (in the env: disjoint tiles of cars), which makes
-//! the result independent of the thread count and of the schedule.
+//! Each of the `P` threads (the caller and the workers) owns a contiguous `P`-th of a job's items
+//! and runs it from the front; a thread done with its own share takes items from the back of the
+//! others'. So a thread runs the same items step after step, and an item's data (in the env: a
+//! chunk's tiles, ~100 KB) stays in that core's L2, unless a thread falls behind: with one shared
+//! counter the items landed on either thread at random and half of the state moved between the
+//! cores every step (two threads, 4096 cars: ~48 M car-steps/s, where two independent
+//! single-thread processes of 2048 cars made 32-33 M each). Which thread runs an item still varies,
+//! so each item must be independent of the others (disjoint tiles), which makes the result
+//! independent of the thread count and of the schedule.
 
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering::*};
@@ -36,8 +42,9 @@ struct Shared {
     epoch: AtomicU64,
     /// Points at the caller's `Job` for the current epoch (valid until every worker is done).
     job: AtomicPtr<()>,
-    items: AtomicUsize,
-    next: AtomicUsize,
+    /// Per thread (caller first, then the workers) the items `front..back` still to run, packed
+    /// as `front | back << 32`: the owner claims at the front, the others at the back.
+    shares: Vec<AtomicU64>,
     /// Workers that have finished the current epoch.
     done: AtomicUsize,
     panicked: AtomicBool,
@@ -84,18 +91,37 @@ fn wait_until(ready: impl Fn() -> bool, sleep: Option<&Shared>) {
     }
 }
 
-fn run_items(s: &Shared, job: Job<'_>) {
-    let items = s.items.load(Acquire);
+/// Claims the first item of a share (`back = false`) or its last (`back = true`).
+fn claim(share: &AtomicU64, back: bool) -> Option<usize> {
+    let mut v = share.load(Acquire);
     loop {
-        let i = s.next.fetch_add(1, AcqRel);
-        if i >= items {
-            break;
+        let (front, end) = (v & 0xffff_ffff, v >> 32);
+        if front >= end {
+            return None;
         }
-        job(i);
+        let (next, item) = if back { (front | (end - 1) << 32, end - 1) } else { (v + 1, front) };
+        match share.compare_exchange_weak(v, next, AcqRel, Acquire) {
+            Ok(_) => return Some(item as usize),
+            Err(now) => v = now,
+        }
     }
 }
 
-fn worker(s: Arc<Shared>) {
+/// Runs thread `me`'s share of the job, then whatever is left of the others'.
+fn run_items(s: &Shared, job: Job<'_>, me: usize) {
+    while let Some(i) = claim(&s.shares[me], false) {
+        job(i);
+    }
+    let p = s.shares.len();
+    for k in 1..p {
+        while let Some(i) = claim(&s.shares[(me + k) % p], true) {
+            job(i);
+        }
+    }
+}
+
+/// Worker `me` (≥ 1; the caller is 0).
+fn worker(s: Arc<Shared>, me: usize) {
     let mut seen = 0u64;
     loop {
         wait_until(|| s.epoch.load(SeqCst) != seen, Some(&s));
@@ -106,7 +132,7 @@ fn worker(s: Arc<Shared>) {
         // SAFETY: the caller stored a pointer to a live `Job` before bumping the epoch and keeps
         // it alive until `done` counts this worker (below).
         let job: Job<'_> = unsafe { *(s.job.load(Acquire) as *const Job<'_>) };
-        if catch_unwind(AssertUnwindSafe(|| run_items(&s, job))).is_err() {
+        if catch_unwind(AssertUnwindSafe(|| run_items(&s, job, me))).is_err() {
             s.panicked.store(true, SeqCst);
         }
         s.done.fetch_add(1, AcqRel);
@@ -118,8 +144,7 @@ impl Team {
         let shared = Arc::new(Shared {
             epoch: AtomicU64::new(0),
             job: AtomicPtr::new(std::ptr::null_mut()),
-            items: AtomicUsize::new(0),
-            next: AtomicUsize::new(0),
+            shares: (0..=workers).map(|_| AtomicU64::new(0)).collect(),
             done: AtomicUsize::new(0),
             panicked: AtomicBool::new(false),
             shutdown: AtomicBool::new(false),
@@ -131,7 +156,7 @@ impl Team {
         for i in 0..workers {
             let s = shared.clone();
             let spawned =
-                std::thread::Builder::new().name(format!("halfcar-step-{i}")).spawn(move || worker(s)).is_ok();
+                std::thread::Builder::new().name(format!("halfcar-step-{i}")).spawn(move || worker(s, i + 1)).is_ok();
             started += spawned as usize;
         }
         Self { shared, workers: started, dispatch: Mutex::new(()) }
@@ -159,8 +184,12 @@ impl Team {
         let s = &*self.shared;
         let slot: Job<'_> = job;
         s.job.store(&slot as *const Job<'_> as *mut (), Release);
-        s.items.store(items, Release);
-        s.next.store(0, Release);
+        // the shares of the threads that started (a worker that failed to spawn has none)
+        let p = self.workers + 1;
+        for (t, share) in s.shares.iter().enumerate() {
+            let (front, end) = if t < p { (t * items / p, (t + 1) * items / p) } else { (0, 0) };
+            share.store(front as u64 | (end as u64) << 32, Release);
+        }
         s.done.store(0, Release);
         s.panicked.store(false, SeqCst);
         s.epoch.fetch_add(1, SeqCst);
@@ -168,7 +197,7 @@ impl Team {
             let _g = s.lock.lock().unwrap_or_else(|e| e.into_inner());
             s.wake.notify_all();
         }
-        let mine = catch_unwind(AssertUnwindSafe(|| run_items(s, job)));
+        let mine = catch_unwind(AssertUnwindSafe(|| run_items(s, job, 0)));
         // every worker must have let go of `slot` before this frame ends, panic or not
         wait_until(|| s.done.load(Acquire) == self.workers, None);
         if let Err(p) = mine {
@@ -207,6 +236,35 @@ mod tests {
                 assert!(hits.iter().all(|h| h.load(Relaxed) == 1));
             }
         }
+    }
+
+    #[test]
+    fn front_and_back_claims_split_a_share_without_overlap() {
+        for (front, end) in [(0u64, 0u64), (3, 4), (5, 17)] {
+            let share = AtomicU64::new(front | end << 32);
+            let mut got = vec![];
+            for k in 0.. {
+                match claim(&share, k % 3 == 0) {
+                    Some(i) => got.push(i as u64),
+                    None => break,
+                }
+            }
+            got.sort();
+            assert_eq!(got, (front..end).collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn a_lone_thread_runs_its_own_share_first() {
+        // without competition the caller (thread 0) runs its share front to back, then the rest of
+        // the others' from the back: the order that keeps a thread on the same items every job
+        let team = Team::new(1);
+        let s = &*team.shared;
+        s.shares[0].store(4 << 32, SeqCst);
+        s.shares[1].store(4 | 8 << 32, SeqCst);
+        let order = Mutex::new(vec![]);
+        run_items(s, &|i| order.lock().unwrap().push(i), 0);
+        assert_eq!(order.into_inner().unwrap(), [0, 1, 2, 3, 7, 6, 5, 4]);
     }
 
     #[test]

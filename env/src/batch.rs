@@ -46,7 +46,7 @@
 use crate::damper::{stepper_angle_deg, SemiActiveMap};
 use crate::linear::{PassiveReference, StateSpace};
 use crate::metrics::{WkFilter, METRIC_NAMES};
-use crate::model::{derivatives, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES};
+use crate::model::{derivatives, rk4_combine, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES};
 use crate::params::{Config, ControlMode, ObservationPreset, RearRoad};
 use crate::rng;
 use crate::road::{history_len, rear_delay_steps, start, RoadFilter};
@@ -279,8 +279,7 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usiz
             let (k3, _) = derivatives(&x3, qmf, qmr, &inp, &p);
             let x4: [f64; 10] = std::array::from_fn(|i| h.mul_add(k3[i], x[i]));
             let (k4, _) = derivatives(&x4, q1f, q1r, &inp, &p);
-            let xn: [f64; 10] =
-                std::array::from_fn(|i| h6.mul_add(2.0f64.mul_add(k3[i], 2.0f64.mul_add(k2[i], k1[i])) + k4[i], x[i]));
+            let xn: [f64; 10] = std::array::from_fn(|i| rk4_combine(x[i], k1[i], k2[i], k3[i], k4[i], h6));
             let (dx, f) = derivatives(&xn, q1f, q1r, &inp, &p);
             for i in 0..10 {
                 t.x[i][l] = xn[i];

@@ -176,8 +176,15 @@ pub fn rk4_step(x: &mut [f64; 10], q0: (f64, f64), q1: (f64, f64), h: f64, inp: 
     let (k4, _) = derivatives(&add(x, &k3, h), q1.0, q1.1, inp, p);
     let h6 = h / 6.0;
     for i in 0..10 {
-        x[i] = h6.mul_add(2.0f64.mul_add(k3[i], 2.0f64.mul_add(k2[i], k1[i])) + k4[i], x[i]);
+        x[i] = rk4_combine(x[i], k1[i], k2[i], k3[i], k4[i], h6);
     }
+}
+
+/// RK4's last stage for one state, `x + h6 (k1 + 2 k2 + 2 k3 + k4)` with `h6 = h/6`: the operations
+/// [`rk4_step`] and the batched kernel share, so that both round alike.
+#[inline(always)]
+pub fn rk4_combine(x: f64, k1: f64, k2: f64, k3: f64, k4: f64, h6: f64) -> f64 {
+    h6.mul_add(2.0f64.mul_add(k3, 2.0f64.mul_add(k2, k1)) + k4, x)
 }
 
 /// Static equilibrium on the road `(q_f, q_r)`: the solution of `K x = F_q q` for the five

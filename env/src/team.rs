@@ -184,10 +184,11 @@ impl Team {
         let s = &*self.shared;
         let slot: Job<'_> = job;
         s.job.store(&slot as *const Job<'_> as *mut (), Release);
-        // the shares of the threads that started (a worker that failed to spawn has none)
-        let p = self.workers + 1;
+        // one share per thread; that of a worker which failed to spawn goes to the others (from
+        // the back, like any share left when a thread is done with its own)
+        let p = s.shares.len();
         for (t, share) in s.shares.iter().enumerate() {
-            let (front, end) = if t < p { (t * items / p, (t + 1) * items / p) } else { (0, 0) };
+            let (front, end) = (t * items / p, (t + 1) * items / p);
             share.store(front as u64 | (end as u64) << 32, Release);
         }
         s.done.store(0, Release);

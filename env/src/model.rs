@@ -129,11 +129,20 @@ pub struct Forces {
     pub f_tr: f64,
 }
 
+/// The coefficient of Eq. 1 at strut velocity `v`: `c_ext` in extension (V > 0), `c_comp` otherwise.
+#[inline(always)]
+pub fn damper_coefficient(v: f64, c_ext: f64, c_comp: f64) -> f64 {
+    if v > 0.0 {
+        c_ext
+    } else {
+        c_comp
+    }
+}
+
 /// Piecewise-linear damper force of Eq. 1: `c_ext·V` for V > 0, `c_comp·V` otherwise.
 #[inline(always)]
 pub fn damper_force(v: f64, c_ext: f64, c_comp: f64) -> f64 {
-    let c = if v > 0.0 { c_ext } else { c_comp };
-    c * v
+    damper_coefficient(v, c_ext, c_comp) * v
 }
 
 /// Time derivative of the 10 mechanical states (MODEL.md §2) at road `(q_f, q_r)`.
@@ -150,8 +159,8 @@ pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plan
     let d_r = (-p.b).mul_add(th, zb) - zur;
     let v_f = p.a.mul_add(w, vb) - vuf;
     let v_r = (-p.b).mul_add(w, vb) - vur;
-    let c_f = if v_f > 0.0 { inp.c_ext_f } else { inp.c_comp_f };
-    let c_r = if v_r > 0.0 { inp.c_ext_r } else { inp.c_comp_r };
+    let c_f = damper_coefficient(v_f, inp.c_ext_f, inp.c_comp_f);
+    let c_r = damper_coefficient(v_r, inp.c_ext_r, inp.c_comp_r);
     let damp_f = c_f * v_f;
     let damp_r = c_r * v_r;
     let f_f = p.kf.mul_add(d_f, c_f.mul_add(v_f, -inp.u_f));

@@ -6,12 +6,28 @@ use halfcar_env::Config;
 use halfcar_protocol::VecEnv;
 use halfcar_trainer::gdx::GdxConfig;
 use halfcar_trainer::train::{self, EnvChoice, Pipeline, Preset, RunSpec, Silent, TrainOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-fn tmp(name: &str) -> PathBuf {
+/// A run directory under the temp dir, removed when the test ends (also when it fails: the
+/// assertion message says what went wrong, and CI machines keep no leftovers).
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("halfcar-train-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    d
+    Scratch(d)
 }
 
 fn small_neuro(gens: usize) -> Preset {
@@ -25,13 +41,13 @@ fn small_neuro(gens: usize) -> Preset {
     p
 }
 
-fn opts(preset: Preset, pipeline: Pipeline, seed: u64, out: PathBuf) -> TrainOptions {
+fn opts(preset: Preset, pipeline: Pipeline, seed: u64, out: &Path) -> TrainOptions {
     let mut config = Config::default();
     config.observation = preset.observation;
     config.sim.duration = 4.0;
     TrainOptions {
         spec: RunSpec { pipeline, preset, config_json: config.to_json(), seed, env: EnvChoice::Local },
-        out,
+        out: out.to_path_buf(),
         resume: false,
         stop_after: None,
         gdx: GdxConfig { epochs: 200, ..GdxConfig::default() },
@@ -51,7 +67,8 @@ fn strip_wall(log: &[train::LogRow]) -> Vec<train::LogRow> {
 #[test]
 fn same_seed_same_champion_on_one_or_two_threads() {
     let run = |threads: usize, dir: &str| {
-        let o = opts(small_neuro(4), Pipeline::Neuro, 11, tmp(dir));
+        let dir = tmp(dir);
+        let o = opts(small_neuro(4), Pipeline::Neuro, 11, dir.path());
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| train::train(&o, &mut Silent)).unwrap()
     };
@@ -63,15 +80,17 @@ fn same_seed_same_champion_on_one_or_two_threads() {
     let c = run(2, "det-c");
     assert_eq!(a.champion, c.champion);
     // another seed, another champion
-    let o = opts(small_neuro(4), Pipeline::Neuro, 12, tmp("det-d"));
+    let dir = tmp("det-d");
+    let o = opts(small_neuro(4), Pipeline::Neuro, 12, dir.path());
     assert_ne!(train::train(&o, &mut Silent).unwrap().champion, a.champion);
 }
 
 #[test]
 fn resume_continues_bit_for_bit() {
-    let full = train::train(&opts(small_neuro(6), Pipeline::Neuro, 5, tmp("res-full")), &mut Silent).unwrap();
+    let full_dir = tmp("res-full");
+    let full = train::train(&opts(small_neuro(6), Pipeline::Neuro, 5, full_dir.path()), &mut Silent).unwrap();
     let dir = tmp("res-part");
-    let mut o = opts(small_neuro(6), Pipeline::Neuro, 5, dir.clone());
+    let mut o = opts(small_neuro(6), Pipeline::Neuro, 5, dir.path());
     o.stop_after = Some(2);
     let part = train::train(&o, &mut Silent).unwrap();
     assert!(part.interrupted);
@@ -87,7 +106,7 @@ fn resume_continues_bit_for_bit() {
     assert_eq!(strip_wall(&rest.log), strip_wall(&full.log));
     assert_eq!(rest.heldout_j, full.heldout_j);
     // a different run refuses the checkpoint
-    let mut other = opts(small_neuro(6), Pipeline::Neuro, 6, dir);
+    let mut other = opts(small_neuro(6), Pipeline::Neuro, 6, dir.path());
     other.resume = true;
     assert!(train::train(&other, &mut Silent).is_err());
 }
@@ -97,22 +116,22 @@ fn short_run_beats_passive_and_its_policy_file_loads() {
     let dir = tmp("beat");
     let mut p = small_neuro(15);
     p.ga.population = 24;
-    let res = train::train(&opts(p, Pipeline::Neuro, 1, dir.clone()), &mut Silent).unwrap();
+    let res = train::train(&opts(p, Pipeline::Neuro, 1, dir.path()), &mut Silent).unwrap();
     let passive = res.scores[0].j.unwrap();
     assert!(res.heldout_j < 0.95 * passive, "held-out J̄ {} vs passive {passive}", res.heldout_j);
     for f in ["policy.bin", "policy.json", "log.csv", "checkpoint.bin"] {
-        assert!(dir.join(f).exists(), "{f} missing");
+        assert!(dir.path().join(f).exists(), "{f} missing");
     }
     let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("policy.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("policy.json")).unwrap()).unwrap();
     assert_eq!(json["observation"], "sensors");
     assert_eq!(json["networks"][0], "9-16-2");
     assert_eq!(json["heldout_j"].as_f64().unwrap(), res.heldout_j);
-    let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    let log = std::fs::read_to_string(dir.path().join("log.csv")).unwrap();
     assert!(log.starts_with("generation,best_fitness,mean_fitness,std_fitness,best_J,mean_J,evaluations,wall_s"));
     assert_eq!(log.lines().count(), 16);
     // the loaded policy reproduces the held-out score
-    let mut pol = halfcar_trainer::policy_file::load(&dir.join("policy.bin")).unwrap();
+    let mut pol = halfcar_trainer::policy_file::load(&dir.path().join("policy.bin")).unwrap();
     let req = pol.requirements();
     assert_eq!(req.observation, Some(ObservationPreset::Sensors));
     let mut cfg = Config::default();
@@ -132,7 +151,7 @@ fn ga_bp_pipeline_fits_and_reports() {
     p.train_warmup = 0.2;
     p.heldout_cars = 16;
     let dir = tmp("gabp");
-    let res = train::train(&opts(p, Pipeline::GaBp, 3, dir.clone()), &mut Silent).unwrap();
+    let res = train::train(&opts(p, Pipeline::GaBp, 3, dir.path()), &mut Silent).unwrap();
     let fit = res.fit.expect("a fit report");
     assert_eq!(fit.axes.len(), 2);
     assert!(fit.samples > 100);
@@ -140,8 +159,8 @@ fn ga_bp_pipeline_fits_and_reports() {
         assert!(tr.is_finite() && te.is_finite());
     }
     assert_eq!(res.scores.len(), 4, "passive, LQR, gain, network");
-    assert!(dir.join("gain.bin").exists() && dir.join("policy.bin").exists());
-    let pol = halfcar_trainer::policy_file::load(&dir.join("policy.bin")).unwrap();
+    assert!(dir.path().join("gain.bin").exists() && dir.path().join("policy.bin").exists());
+    let pol = halfcar_trainer::policy_file::load(&dir.path().join("policy.bin")).unwrap();
     assert_eq!(pol.requirements().observation, Some(ObservationPreset::Paper));
 }
 
@@ -152,7 +171,8 @@ fn margin_fitness_scores_the_paper_targets_against_passive_on_the_same_roads() {
     // passenger acceleration). Nothing in generation 0 can score below it and be the best.
     let mut p = small_neuro(3);
     p.fitness = train::Fitness::Margin;
-    let o = opts(p, Pipeline::Neuro, 4, tmp("margin"));
+    let dir = tmp("margin");
+    let o = opts(p, Pipeline::Neuro, 4, dir.path());
     let res = train::train(&o, &mut Silent).unwrap();
     let worst_target = halfcar_trainer::table1::paper_targets().iter().cloned().fold(0.0, f64::max);
     assert_eq!(worst_target, 45.5);
@@ -163,7 +183,6 @@ fn margin_fitness_scores_the_paper_targets_against_passive_on_the_same_roads() {
         assert!(r.mean_fitness <= r.best_fitness);
     }
     assert!(res.heldout_margin.is_finite());
-    let _ = std::fs::remove_dir_all(&o.out);
 }
 
 #[test]

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -286,13 +288,20 @@ def test_driver_reports_config_errors_by_key(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def ray_cluster() -> object:
-    """A local Ray cluster of 2 CPUs (its workers inherit HALFCAR_ENV_BIN from this process)."""
+    """A local Ray cluster of 2 CPUs (its workers inherit HALFCAR_ENV_BIN from this process).
+
+    Its session files (logs, sockets) go to a directory of its own that is removed afterwards:
+    Ray's default, /tmp/ray, keeps every session forever. The directory is made directly under the
+    temp dir because Ray's socket paths must stay within the 107-byte limit of AF_UNIX.
+    """
     ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'halfcar-gym[ray]')")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    temp = tempfile.mkdtemp(prefix="halfcar-ray-")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=temp)
     try:
         yield ray
     finally:
         ray.shutdown()
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def _actor_servers_gone(pids: list[int]) -> bool:

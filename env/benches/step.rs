@@ -54,8 +54,7 @@ fn bench_step(c: &mut Criterion) {
     g.throughput(Throughput::Elements(n as u64));
     let (mut env, mut b) = setup(Config::delayed_road(), n);
     g.bench_with_input(BenchmarkId::new("delayed_road", n), &n, |bench, _| bench.iter(|| step(&mut env, &mut b)));
-    let mut full = Config::default();
-    full.observation = halfcar_env::params::ObservationPreset::Full;
+    let full = Config { observation: halfcar_env::params::ObservationPreset::Full, ..Default::default() };
     let (mut env, mut b) = setup(full, n);
     g.bench_with_input(BenchmarkId::new("full_obs", n), &n, |bench, _| bench.iter(|| step(&mut env, &mut b)));
     g.finish();

@@ -43,6 +43,9 @@
 //! ## Version history
 //! * v0: initial release.
 
+// Index loops over structure-of-arrays lanes are the vectorised form; iterator rewrites would not be clearer.
+#![allow(clippy::needless_range_loop)]
+
 use crate::damper::{stepper_angle_deg, SemiActiveMap};
 use crate::linear::{PassiveReference, StateSpace};
 use crate::metrics::{WkFilter, METRIC_NAMES};

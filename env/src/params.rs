@@ -752,7 +752,7 @@ impl Config {
         // the delayed rear road keeps wheelbase / (speed · dt) past front-road samples per car:
         // bounded, so that no config can make an env allocate without limit (80 KB per car here)
         let delay = self.vehicle.wheelbase() / (self.road.speed * s.dt);
-        if self.road.rear == RearRoad::Delayed && !(delay <= MAX_DELAY_STEPS) {
+        if self.road.rear == RearRoad::Delayed && (delay.is_nan() || delay > MAX_DELAY_STEPS) {
             return Err(ConfigError::OutOfRange {
                 key: "road.speed".into(),
                 value: self.road.speed.to_string(),
@@ -788,6 +788,7 @@ impl Config {
             });
         }
         // the history grows by the look-ahead: keep the same bound on what a car stores
+        #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN must fail this check
         if r.rear == RearRoad::Delayed && !(r.preview / s.dt + delay <= MAX_DELAY_STEPS) {
             return Err(ConfigError::OutOfRange {
                 key: "road.preview".into(),

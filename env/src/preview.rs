@@ -257,7 +257,7 @@ impl DiscretePlant {
     pub fn evaluate(&self, k: &DMatrix<f64>, mult: &[f64; 7]) -> Result<Statistics, PreviewError> {
         let acl = &self.a - &self.b * k;
         let spectral_radius = acl.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
-        if !(spectral_radius < 1.0) {
+        if spectral_radius.is_nan() || spectral_radius >= 1.0 {
             return Err(PreviewError::Config(format!(
                 "the closed loop is unstable (spectral radius {spectral_radius})"
             )));
@@ -333,6 +333,7 @@ pub fn dare(
     let nz = a.nrows();
     // R = D_yᵀ M D_y: both forces must be penalised through some weighted output
     let eig = r.clone().symmetric_eigenvalues();
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN must fail this check
     if !(eig.min() > 1e-10 * eig.max()) {
         return Err(PreviewError::Config(format!(
             "the cost does not penalise every force direction (R has eigenvalues {:.3e} and {:.3e}): \

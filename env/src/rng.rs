@@ -177,6 +177,8 @@ mod tests {
     }
 
     #[test]
+    // Deliberate test inputs: points near 1/√2 and √2, the edges of ln's range reduction.
+    #[allow(clippy::approx_constant)]
     fn ln_matches_std() {
         let mut st = stream_state(1, 2);
         for _ in 0..100_000 {

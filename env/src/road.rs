@@ -162,8 +162,7 @@ mod tests {
 
     #[test]
     fn the_road_does_not_depend_on_the_look_ahead_and_the_horizon_is_the_future() {
-        let mut r = RoadParams::default();
-        r.rear = RearRoad::Delayed;
+        let mut r = RoadParams { rear: RearRoad::Delayed, ..Default::default() };
         let mut plain = Road::new(&r, 1e-3, 2.8, 9, 3);
         r.preview = 0.25;
         let mut ahead = Road::new(&r, 1e-3, 2.8, 9, 3);
@@ -183,8 +182,7 @@ mod tests {
 
     #[test]
     fn delayed_rear_is_front_delayed_to_the_sample() {
-        let mut r = RoadParams::default();
-        r.rear = RearRoad::Delayed;
+        let r = RoadParams { rear: RearRoad::Delayed, ..Default::default() };
         let mut road = Road::new(&r, 1e-3, 2.8, 5, 0);
         let mut front = vec![];
         let mut rear = vec![];
@@ -204,9 +202,7 @@ mod tests {
     /// 10 % low at 3 f0 — at 20 m/s and 0.5 Hz it is 16 % low, so "within 10 % from 0.5 Hz" holds
     /// only for V ≤ 15 m/s with n00 = 0.011; see the issue note).
     fn check_psd(class: RoadClass, speed: f64) {
-        let mut r = RoadParams::default();
-        r.class = Some(class);
-        r.speed = speed;
+        let r = RoadParams { class: Some(class), speed, ..Default::default() };
         let dt = 1e-3;
         // 64 cars × 200 s with 16384-sample Hann segments (0.06 Hz bins, so leakage from the steep
         // low end is negligible at 0.5 Hz): ~1500 segments give each bin a relative standard error

@@ -101,7 +101,7 @@ proptest! {
         let ks = keys();
         let key = ks[i % ks.len()].0.clone();
         let arg = format!("{key}={value}");
-        match Config::from_toml_with_overrides("", &[arg.clone()]) {
+        match Config::from_toml_with_overrides("", std::slice::from_ref(&arg)) {
             Ok(c) => prop_assert!(c.validate().is_ok()),
             Err(e) => prop_assert!(names_key(&e, &key), "--set {arg}: {e}"),
         }

@@ -413,9 +413,9 @@ fn observation_presets_and_scales() {
                 sq[k % dim] += (*v as f64).powi(2);
             }
         }
-        for k in 0..dim {
-            let rms = (sq[k] / (steps * n) as f64).sqrt();
-            assert!((0.8..1.2).contains(&rms), "{preset} channel {} has RMS {rms}", spec.obs_names[k]);
+        for (s, name) in sq.iter().zip(&spec.obs_names) {
+            let rms = (s / (steps * n) as f64).sqrt();
+            assert!((0.8..1.2).contains(&rms), "{preset} channel {name} has RMS {rms}");
         }
     }
 }

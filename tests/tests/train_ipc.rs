@@ -23,8 +23,7 @@ fn run(env: EnvChoice, dir: &str) -> train::TrainResult {
     let out = std::env::temp_dir().join(format!("halfcar-train-ipc-{}-{dir}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let preset = tiny();
-    let mut config = Config::default();
-    config.observation = preset.observation;
+    let mut config = Config { observation: preset.observation, ..Default::default() };
     config.sim.duration = 2.0;
     let opts = TrainOptions {
         spec: RunSpec { pipeline: Pipeline::Neuro, preset, config_json: config.to_json(), seed: 9, env },

@@ -7,7 +7,7 @@ use halfcar_env::params::ObservationPreset;
 use halfcar_env::{BatchEnv, Config};
 use halfcar_protocol::{StepBuffers, VecEnv};
 use halfcar_trainer::policy::{Policy, Requirements};
-use halfcar_trainer::train::{Arch, Preset};
+use halfcar_trainer::train::Preset;
 use std::hint::black_box;
 
 const N: usize = 4096;
@@ -21,8 +21,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("N=4096");
     g.throughput(Throughput::Elements(N as u64));
     for (label, obs) in [("sensors", ObservationPreset::Sensors), ("paper", ObservationPreset::Paper)] {
-        let mut cfg = Config::default();
-        cfg.observation = obs;
+        let cfg = Config { observation: obs, ..Default::default() };
         let mut env = BatchEnv::new(cfg, N).unwrap();
         let spec = env.spec().clone();
         let mut o = vec![0.0f32; N * spec.obs_dim];

@@ -497,9 +497,9 @@ impl Policy for PreviewLqrPolicy {
         }
         let s = self.scales.as_deref().expect("set above");
         for (row, act) in obs.chunks_exact(spec.obs_dim).zip(actions.chunks_exact_mut(spec.act_dim)) {
-            for i in 0..2 {
-                let u: f64 = -row.iter().zip(s).zip(&self.k[i]).map(|((o, sc), k)| k * (*o as f64 * sc)).sum::<f64>();
-                act[i] = (u / self.max_force).clamp(-1.0, 1.0) as f32;
+            for (a, gain) in act.iter_mut().zip(&self.k) {
+                let u: f64 = -row.iter().zip(s).zip(gain).map(|((o, sc), k)| k * (*o as f64 * sc)).sum::<f64>();
+                *a = (u / self.max_force).clamp(-1.0, 1.0) as f32;
             }
         }
     }

@@ -183,8 +183,8 @@ pub enum Chromosome {
 pub fn encode_gene(v: f64, bits: u32, lo: f64, hi: f64, out: &mut [u8]) {
     let max = ((1u64 << bits) - 1) as f64;
     let code = (((v - lo) / (hi - lo)) * max).round().clamp(0.0, max) as u64;
-    for b in 0..bits as usize {
-        out[b] = ((code >> (bits as usize - 1 - b)) & 1) as u8;
+    for (b, o) in out[..bits as usize].iter_mut().enumerate() {
+        *o = ((code >> (bits as usize - 1 - b)) & 1) as u8;
     }
 }
 
@@ -247,7 +247,7 @@ pub fn select(sel: Selection, fitness: &[f64], rng: &mut Rng) -> usize {
     match sel {
         Selection::Roulette => {
             let total: f64 = fitness.iter().map(|f| f.max(0.0)).sum();
-            if !(total > 0.0) {
+            if total.is_nan() || total <= 0.0 {
                 return rng.below(fitness.len());
             }
             let mut r = rng.uniform() * total;
@@ -479,10 +479,10 @@ mod tests {
             tour[select(Selection::Tournament { size: 3 }, &fit, &mut rng)] += 1;
         }
         // roulette: P(i) = i / 55
-        for i in 0..10 {
+        for (i, &n) in roulette.iter().enumerate() {
             let p = (i + 1) as f64 / 55.0;
             let sd = (110_000.0 * p * (1.0 - p)).sqrt();
-            assert!((roulette[i] as f64 - 110_000.0 * p).abs() < 5.0 * sd, "roulette {i}: {}", roulette[i]);
+            assert!((n as f64 - 110_000.0 * p).abs() < 5.0 * sd, "roulette {i}: {n}");
         }
         // tournament of 3: P(best) = 1 − 0.9³ = 0.271, P(worst) = 0.1³ = 0.001
         assert!((tour[9] as f64 / 110_000.0 - 0.271).abs() < 0.01);

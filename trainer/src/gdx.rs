@@ -124,6 +124,8 @@ pub fn forward(shape: &MlpShape, p: &[f64], x: &[f64]) -> Vec<Vec<f64>> {
 }
 
 /// Mean squared error over all samples and outputs.
+// Index loops over samples and outputs mirror the flat data layout; iterator rewrites would not be clearer.
+#[allow(clippy::needless_range_loop)]
 pub fn mse(shape: &MlpShape, p: &[f64], d: &Data) -> f64 {
     let mut acts = buffers(shape);
     let nl = shape.layers.len() - 1;

@@ -126,6 +126,8 @@ impl Mlp {
     }
 
     /// One sample, scalar (for tests and small jobs).
+    // The index loop over the weight row is the plain form of the dot product; an iterator rewrite would not be clearer.
+    #[allow(clippy::needless_range_loop)]
     pub fn forward_one(&self, x: &[f32]) -> Vec<f32> {
         let mut a = x.to_vec();
         let nl = self.shape.layers.len() - 1;

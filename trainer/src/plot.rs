@@ -334,6 +334,8 @@ impl Chart {
 }
 
 /// A tick label: plain decimals on linear axes, 1-2-5 style on log axes (`0.01`, `1`, `1e-5`).
+// `a >= 1e4 || a < 1e-3` is false for NaN (plain decimals); `!(1e-3..1e4).contains(&a)` would not be.
+#[allow(clippy::manual_range_contains)]
 fn tick(v: f64, log: bool) -> String {
     if v == 0.0 {
         return "0".into();

@@ -481,7 +481,7 @@ fn car_episodes(m: &halfcar_protocol::Metrics, dead: &[bool]) -> Result<Vec<Epis
         .enumerate()
         .map(|(i, &d)| {
             let j = m.values[i * k + c];
-            if d || !(j <= DIVERGED_J) {
+            if d || j.is_nan() || j > DIVERGED_J {
                 Episode { j: DIVERGED_J, ms: [f64::INFINITY; 6] }
             } else {
                 Episode { j, ms: std::array::from_fn(|q| m.values[i * k + cols[q]].powi(2)) }

@@ -42,8 +42,7 @@ fn small_neuro(gens: usize) -> Preset {
 }
 
 fn opts(preset: Preset, pipeline: Pipeline, seed: u64, out: &Path) -> TrainOptions {
-    let mut config = Config::default();
-    config.observation = preset.observation;
+    let mut config = Config { observation: preset.observation, ..Default::default() };
     config.sim.duration = 4.0;
     TrainOptions {
         spec: RunSpec { pipeline, preset, config_json: config.to_json(), seed, env: EnvChoice::Local },
@@ -134,8 +133,7 @@ fn short_run_beats_passive_and_its_policy_file_loads() {
     let mut pol = halfcar_trainer::policy_file::load(&dir.path().join("policy.bin")).unwrap();
     let req = pol.requirements();
     assert_eq!(req.observation, Some(ObservationPreset::Sensors));
-    let mut cfg = Config::default();
-    cfg.observation = req.observation.unwrap();
+    let mut cfg = Config { observation: req.observation.unwrap(), ..Default::default() };
     cfg.sim.duration = 4.0;
     let mut env: Box<dyn VecEnv> = Box::new(halfcar_env::BatchEnv::new(cfg, 16).unwrap());
     let j = train::episode_j(env.as_mut(), pol.as_mut(), train::heldout_seed(1)).unwrap();

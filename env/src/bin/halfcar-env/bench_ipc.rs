@@ -38,18 +38,16 @@ pub struct BenchArgs {
 const RAW_REQUEST: usize = 2;
 const RAW_RESPONSE: usize = 9 + 1 + 2;
 
-fn echo_service(
-    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
-    name: &str,
-) -> Result<
-    iceoryx2::service::port_factory::request_response::PortFactory<
-        iceoryx2::prelude::ipc::Service,
-        [f32],
-        (),
-        [f32],
-        (),
-    >,
-> {
+/// The raw echo service: `[f32]` requests and responses, no user headers.
+type EchoService = iceoryx2::service::port_factory::request_response::PortFactory<
+    iceoryx2::prelude::ipc::Service,
+    [f32],
+    (),
+    [f32],
+    (),
+>;
+
+fn echo_service(node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>, name: &str) -> Result<EchoService> {
     use iceoryx2::prelude::*;
     let n = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name:?}: {e:?}"))?;
     node.service_builder(&n)

@@ -286,10 +286,14 @@ fn bench_ipc_measures_every_row() {
         .collect();
     let keys: Vec<(u64, &str)> =
         rows.iter().map(|r| (r["cars"].as_u64().unwrap(), r["env"].as_str().unwrap())).collect();
-    assert_eq!(
-        keys,
-        [(1, "local"), (1, "ipc"), (1, "ipc-view"), (1, "raw"), (8, "local"), (8, "ipc"), (8, "ipc-view")]
-    );
+    // `xcore` needs two CPUs this process may be pinned to
+    let mut expected =
+        vec![(1, "local"), (1, "ipc"), (1, "ipc-view"), (1, "raw"), (8, "local"), (8, "ipc"), (8, "ipc-view")];
+    if keys.contains(&(8, "xcore")) {
+        expected.push((8, "xcore"));
+    }
+    expected.push((8, "1core"));
+    assert_eq!(keys, expected);
     for r in &rows {
         let (med, p99) = (r["median_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap());
         assert!(med > 0.0 && p99 >= med && r["steps"].as_u64().unwrap() > 10, "{r}");

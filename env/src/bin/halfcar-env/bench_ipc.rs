@@ -4,11 +4,17 @@
 //! `RemoteEnv::step_view` (results read in shared memory). With N = 1 it also measures `raw`: a
 //! bare iceoryx2 request-response echo between this process and a child with the same slice
 //! sizes (2 floats out, one N = 1 step response back), busy-polling on both sides: the transport's
-//! floor on this machine, in the same run.
+//! floor on this machine, in the same run. With N > 1 it also measures `xcore`: the step's bytes
+//! (the request's actions, the response's results) handed between two threads pinned to different
+//! cores (and `1core`: the same on one thread), the client's side writing the actions and reading the results, the other side reading
+//! the actions and writing the results, in lockstep with no transport at all: the cost of moving a
+//! batch between cores that any two-process env pays on top of the in-process step (whose caller
+//! finds its buffers in its own core's cache), and so the ceiling of the `ipc` ratio.
 
 use anyhow::{Context, Result};
 use clap::Args;
 use halfcar_env::{BatchEnv, Config};
+use halfcar_protocol::wire::Layout;
 use halfcar_protocol::{RemoteEnv, RemoteEnvOptions, StepBuffers, VecEnv};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -152,6 +158,10 @@ impl Drop for ServerChild {
 }
 
 extern "C" {
+    #[link_name = "sched_setaffinity"]
+    fn libc_sched_setaffinity(pid: i32, size: usize, mask: *const u64) -> i32;
+    #[link_name = "sched_getaffinity"]
+    fn libc_sched_getaffinity(pid: i32, size: usize, mask: *mut u64) -> i32;
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
     #[link_name = "prctl"]
@@ -188,6 +198,129 @@ pub fn spawn_server(name: &str, max_cars: usize, max_sessions: usize) -> Result<
     BufReader::new(out).read_line(&mut line)?;
     anyhow::ensure!(line.starts_with("ready"), "server did not start: {line:?}");
     Ok(ServerChild(child))
+}
+
+/// Pins the calling thread to `cpu` (false if the kernel refused, e.g. the CPU is not ours).
+fn pin_to(cpu: usize) -> bool {
+    let mut mask = [0u64; 16]; // a 1024-bit cpu_set_t
+    if cpu >= 64 * mask.len() {
+        return false;
+    }
+    mask[cpu / 64] |= 1 << (cpu % 64);
+    // SAFETY: the mask outlives the call and its size is passed
+    unsafe { libc_sched_setaffinity(0, std::mem::size_of_val(&mask), mask.as_ptr()) == 0 }
+}
+
+/// A buffer written by one thread and read by another, each in its turn of a lockstep whose
+/// Release/Acquire on the turn counter orders the accesses (so there is no data race).
+struct Shared(std::cell::UnsafeCell<Vec<f32>>);
+
+// SAFETY: accessed only as `xcore_round_trips` describes: one side at a time, ordered by `turn`.
+unsafe impl Sync for Shared {}
+
+impl Shared {
+    fn new(n: usize) -> Self {
+        Self(std::cell::UnsafeCell::new(vec![0.0; n]))
+    }
+    /// SAFETY: the caller holds the turn.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn get(&self) -> &mut [f32] {
+        &mut *self.0.get()
+    }
+}
+
+/// Reads every element (vectorised; the sum of the bit patterns keeps the loop from being elided).
+fn read_all(v: &[f32]) -> u32 {
+    v.iter().fold(0u32, |a, x| a.wrapping_add(x.to_bits()))
+}
+
+/// The `xcore` row: round trips (µs) of a step's bytes, `request` f32 out and `response` f32 back,
+/// as the copying client moves them: this side writes the request and then reads the response;
+/// the other reads the request and then writes the response. With `cross`, the other side is a
+/// thread pinned to the second CPU of this process's mask and this one to the first for the row
+/// (then restored); without it both sides run on this thread (the same bytes through one core's
+/// cache, as in-process). `None` where two CPUs or pinning are not available.
+fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool) -> Option<Vec<f64>> {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::*};
+    let (req, resp) = (Shared::new(request), Shared::new(response));
+    let serve = |t: u64| {
+        // SAFETY: this side's turn (odd `t`): the client wrote the request and waits
+        let sum = read_all(unsafe { req.get() });
+        unsafe { resp.get() }.fill(f32::from_bits(sum ^ t as u32));
+    };
+    let mut lat = Vec::new();
+    let budget = Duration::from_secs_f64(seconds);
+    let warm = Duration::from_millis(100);
+    if !cross {
+        let start = Instant::now();
+        let mut t = 0u64;
+        while start.elapsed() < warm + budget {
+            let t0 = Instant::now();
+            unsafe { req.get() }.fill(t as f32);
+            serve(t + 1);
+            std::hint::black_box(read_all(unsafe { resp.get() }));
+            t += 2;
+            if t0 >= start + warm {
+                lat.push(t0.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+        return Some(lat);
+    }
+    // the first two CPUs this process may run on
+    let saved = affinity()?;
+    let mut cpus = (0..64 * saved.len()).filter(|&c| saved[c / 64] >> (c % 64) & 1 == 1);
+    let (c0, c1) = (cpus.next()?, cpus.next()?);
+    let turn = AtomicU64::new(0);
+    let stop = AtomicBool::new(false);
+    let pinned = AtomicBool::new(true);
+    let deadline = Instant::now() + budget + warm + Duration::from_secs(5);
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            pinned.fetch_and(pin_to(c1), SeqCst);
+            let mut seen = 0;
+            while !stop.load(Acquire) && Instant::now() < deadline {
+                let t = turn.load(Acquire);
+                if t == seen || t % 2 == 0 {
+                    std::hint::spin_loop();
+                    continue;
+                }
+                seen = t;
+                serve(t);
+                turn.store(t + 1, Release);
+            }
+        });
+        pinned.fetch_and(pin_to(c0), SeqCst);
+        let start = Instant::now();
+        let mut t = 0u64;
+        while start.elapsed() < warm + budget && pinned.load(SeqCst) {
+            let t0 = Instant::now();
+            // SAFETY: this side's turn (even `t`): the other side is done with both buffers
+            unsafe { req.get() }.fill(t as f32);
+            turn.store(t + 1, Release);
+            while turn.load(Acquire) != t + 2 {
+                if Instant::now() > deadline {
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+            std::hint::black_box(read_all(unsafe { resp.get() }));
+            t += 2;
+            if t0 >= start + warm {
+                lat.push(t0.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+        stop.store(true, Release);
+    });
+    // SAFETY: as in `pin_to`
+    unsafe { libc_sched_setaffinity(0, std::mem::size_of_val(&saved), saved.as_ptr()) };
+    (pinned.load(SeqCst) && !lat.is_empty()).then_some(lat)
+}
+
+/// The calling thread's CPU mask (a 1024-bit cpu_set_t), to restore after a pinned row.
+fn affinity() -> Option<[u64; 16]> {
+    let mut mask = [0u64; 16];
+    // SAFETY: the kernel writes at most `size` bytes into the mask
+    (unsafe { libc_sched_getaffinity(0, std::mem::size_of_val(&mask), mask.as_mut_ptr()) } >= 0).then_some(mask)
 }
 
 struct Sample {
@@ -314,6 +447,41 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if !a.json {
             for (label, r) in labels.iter().zip(&rate).skip(1) {
                 println!("{n:>7} {:>7} {label:>12} {:>12} {:>13.1}%", "ratio", "", 100.0 * r / rate[0]);
+            }
+        }
+        if n > 1 {
+            // the hand-over floor: the step's bytes between two cores, against one core
+            let layout = Layout::of(local.spec());
+            let (rq, rs) = (layout.request_len(), layout.step_response_len());
+            let rows = [("xcore", true), ("1core", false)]
+                .map(|(label, cross)| (label, xcore_round_trips(rq, rs, a.seconds / 6.0, cross)));
+            let mut medians = [f64::NAN; 2];
+            for (k, (label, lat)) in rows.into_iter().enumerate() {
+                let Some(mut lat) = lat else { continue };
+                lat.sort_by(f64::total_cmp);
+                let (med, p99) = (quantile(&lat, 0.5), quantile(&lat, 0.99));
+                medians[k] = med;
+                if a.json {
+                    println!(
+                        "{}",
+                        serde_json::json!({"cars": n, "env": label, "median_us": med, "p99_us": p99, "steps": lat.len()})
+                    );
+                } else {
+                    println!("{n:>7} {label:>7} {med:>12.2} {p99:>12.2} {:>14} {:>8}", "-", lat.len());
+                }
+            }
+            // the in-process step already moves its bytes through one core; a remote one adds
+            // the difference, so the copying row's ratio cannot exceed local / (local + extra)
+            let extra = medians[0] - medians[1];
+            if !a.json && extra.is_finite() {
+                let local_us = n as f64 / rate[0] * 1e6;
+                println!(
+                    "{n:>7} {:>7} {:>12} {:>12} {:>13.1}%   (hand-over {extra:.1} µs per step)",
+                    "ceiling",
+                    "ipc",
+                    "",
+                    100.0 * local_us / (local_us + extra.max(0.0))
+                );
             }
         }
         if n == 1 {

@@ -5,11 +5,12 @@
 //! bare iceoryx2 request-response echo between this process and a child with the same slice
 //! sizes (2 floats out, one N = 1 step response back), busy-polling on both sides: the transport's
 //! floor on this machine, in the same run. With N > 1 it also measures `xcore`: the step's bytes
-//! (the request's actions, the response's results) handed between two threads pinned to different
-//! cores (and `1core`: the same on one thread), the client's side writing the actions and reading the results, the other side reading
-//! the actions and writing the results, in lockstep with no transport at all: the cost of moving a
-//! batch between cores that any two-process env pays on top of the in-process step (whose caller
-//! finds its buffers in its own core's cache), and so the ceiling of the `ipc` ratio.
+//! (the request's actions, the response's results) handed between two threads pinned to
+//! different cores, one side writing the actions and reading the results, the other reading the
+//! actions and writing the results, in lockstep with no transport at all; and `1core`, the same
+//! on one thread. Their difference is the cost of moving a batch between cores that any
+//! two-process env pays on top of the in-process step (whose caller finds its buffers in its own
+//! core's cache), and so gives the ceiling of the `ipc` ratio.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -239,7 +240,8 @@ fn read_all(v: &[f32]) -> u32 {
 /// the other reads the request and then writes the response. With `cross`, the other side is a
 /// thread pinned to the second CPU of this process's mask and this one to the first for the row
 /// (then restored); without it both sides run on this thread (the same bytes through one core's
-/// cache, as in-process). `None` where two CPUs or pinning are not available.
+/// cache, as in-process). `None` where two CPUs or pinning are not available, or the other side
+/// stalled past the deadline.
 fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool) -> Option<Vec<f64>> {
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::*};
     let (req, resp) = (Shared::new(request), Shared::new(response));
@@ -299,9 +301,14 @@ fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool)
             turn.store(t + 1, Release);
             while turn.load(Acquire) != t + 2 {
                 if Instant::now() > deadline {
+                    // the other side stalled (or is still writing): no more rounds, no reading
+                    pinned.store(false, SeqCst);
                     break;
                 }
                 std::hint::spin_loop();
+            }
+            if !pinned.load(SeqCst) {
+                break;
             }
             std::hint::black_box(read_all(unsafe { resp.get() }));
             t += 2;

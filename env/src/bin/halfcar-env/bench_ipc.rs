@@ -250,23 +250,13 @@ fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool)
         let sum = read_all(unsafe { req.get() });
         unsafe { resp.get() }.fill(f32::from_bits(sum ^ t as u32));
     };
-    let mut lat = Vec::new();
-    let budget = Duration::from_secs_f64(seconds);
-    let warm = Duration::from_millis(100);
     if !cross {
-        let start = Instant::now();
-        let mut t = 0u64;
-        while start.elapsed() < warm + budget {
-            let t0 = Instant::now();
+        return Some(timed_rounds(seconds, |t| {
             unsafe { req.get() }.fill(t as f32);
             serve(t + 1);
             std::hint::black_box(read_all(unsafe { resp.get() }));
-            t += 2;
-            if t0 >= start + warm {
-                lat.push(t0.elapsed().as_secs_f64() * 1e6);
-            }
-        }
-        return Some(lat);
+            true
+        }));
     }
     // the first two CPUs this process may run on
     let saved = affinity()?;
@@ -275,8 +265,8 @@ fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool)
     let turn = AtomicU64::new(0);
     let stop = AtomicBool::new(false);
     let pinned = AtomicBool::new(true);
-    let deadline = Instant::now() + budget + warm + Duration::from_secs(5);
-    std::thread::scope(|sc| {
+    let deadline = Instant::now() + Duration::from_secs_f64(seconds + 5.1);
+    let lat = std::thread::scope(|sc| {
         sc.spawn(|| {
             pinned.fetch_and(pin_to(c1), SeqCst);
             let mut seen = 0;
@@ -292,10 +282,10 @@ fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool)
             }
         });
         pinned.fetch_and(pin_to(c0), SeqCst);
-        let start = Instant::now();
-        let mut t = 0u64;
-        while start.elapsed() < warm + budget && pinned.load(SeqCst) {
-            let t0 = Instant::now();
+        let lat = timed_rounds(seconds, |t| {
+            if !pinned.load(SeqCst) {
+                return false;
+            }
             // SAFETY: this side's turn (even `t`): the other side is done with both buffers
             unsafe { req.get() }.fill(t as f32);
             turn.store(t + 1, Release);
@@ -303,24 +293,40 @@ fn xcore_round_trips(request: usize, response: usize, seconds: f64, cross: bool)
                 if Instant::now() > deadline {
                     // the other side stalled (or is still writing): no more rounds, no reading
                     pinned.store(false, SeqCst);
-                    break;
+                    return false;
                 }
                 std::hint::spin_loop();
             }
-            if !pinned.load(SeqCst) {
-                break;
-            }
             std::hint::black_box(read_all(unsafe { resp.get() }));
-            t += 2;
-            if t0 >= start + warm {
-                lat.push(t0.elapsed().as_secs_f64() * 1e6);
-            }
-        }
+            true
+        });
         stop.store(true, Release);
+        lat
     });
     // SAFETY: as in `pin_to`
     unsafe { libc_sched_setaffinity(0, std::mem::size_of_val(&saved), saved.as_ptr()) };
     (pinned.load(SeqCst) && !lat.is_empty()).then_some(lat)
+}
+
+/// Times `round(t)` for t = 0, 2, 4, ... during `seconds` after 100 ms of warm-up, in µs; stops
+/// at the first round that returns false (not counted).
+fn timed_rounds(seconds: f64, mut round: impl FnMut(u64) -> bool) -> Vec<f64> {
+    let start = Instant::now();
+    let measured = start + Duration::from_millis(100);
+    let end = measured + Duration::from_secs_f64(seconds);
+    let mut lat = Vec::new();
+    let mut t = 0u64;
+    while Instant::now() < end {
+        let t0 = Instant::now();
+        if !round(t) {
+            break;
+        }
+        if t0 >= measured {
+            lat.push(t0.elapsed().as_secs_f64() * 1e6);
+        }
+        t += 2;
+    }
+    lat
 }
 
 /// The calling thread's CPU mask (a 1024-bit cpu_set_t), to restore after a pinned row.

@@ -126,9 +126,13 @@ fn a_read_only_output_folder_stops_train_with_a_clear_error_and_the_checkpoint_i
     let _ = sh("chattr", &["-i", out.to_str().unwrap()]);
     assert!(!r.status.success(), "train wrote into a read-only folder");
     let err = String::from_utf8_lossy(&r.stderr);
-    // resume first rewrites log.csv from the checkpoint, so that is the first write refused
+    // resume first rewrites log.csv from the checkpoint, so that is the first write refused:
+    // creating its temporary file ("cannot write"), or, when the killed run left that temporary
+    // file behind (killed mid-write; an immutable folder still lets an existing file be
+    // rewritten), the rename over log.csv ("cannot replace")
     let names_a_file = ["log.csv", "checkpoint.bin"].iter().any(|f| err.contains(&format!("{}/{f}", out.display())));
-    assert!(err.contains("cannot write") && names_a_file && err.contains("not permitted"), "{err}");
+    let refused = err.contains("cannot write") || err.contains("cannot replace");
+    assert!(refused && names_a_file && err.contains("not permitted"), "{err}");
     assert!(err.contains("is unchanged"), "the error says the previous file is kept: {err}");
     assert_eq!(std::fs::read(out.join("checkpoint.bin")).unwrap(), before, "the checkpoint is untouched");
     let r = resume(&out);

@@ -27,7 +27,23 @@ pub fn stream_state(seed: u64, index: u64) -> u64 {
 pub fn next_uniform(state: &mut u64) -> f64 {
     *state = state.wrapping_add(GAMMA);
     let bits = mix64(*state) >> 11;
-    (bits as i64 as f64 + 0.5) * (1.0 / 9_007_199_254_740_992.0)
+    (u53_to_f64(bits) + 0.5) * (1.0 / 9_007_199_254_740_992.0)
+}
+
+/// `bits as f64` for `bits < 2⁵³`, exactly (the same value as the cast), in integer and
+/// floating-point operations that vectorise on AVX2. The cast itself needs AVX-512 to vectorise:
+/// without it LLVM moves every lane to a general register for a scalar `cvtsi2sd` (~10 instructions
+/// per 4 lanes, 8 % of a step's time on an AVX2 machine, perf).
+///
+/// The high 21 bits become `2⁸⁴ + hi·2³²` and the low 32 bits `2⁵² + lo` by writing them into the
+/// mantissas of those powers of two; `(2⁸⁴ + hi·2³²) − (2⁸⁴ + 2⁵²)` is a multiple of 2³² below 2⁵³
+/// and adding `2⁵² + lo` gives an integer below 2⁵³: both operations are exact.
+#[inline(always)]
+pub fn u53_to_f64(bits: u64) -> f64 {
+    debug_assert!(bits < 1 << 53);
+    let hi = f64::from_bits(0x4530_0000_0000_0000 | (bits >> 32)); // 2^84 + hi 2^32
+    let lo = f64::from_bits(0x4330_0000_0000_0000 | (bits & 0xffff_ffff)); // 2^52 + lo
+    (hi - f64::from_bits(0x4530_0000_0010_0000)) + lo // 2^84 + 2^52
 }
 
 /// Moves a stream back by `pairs` calls of [`normal_pair`] (two uniforms each): SplitMix64 is a
@@ -164,6 +180,19 @@ mod tests {
                 }
             }
             assert_eq!(one, many, "the streams advanced alike");
+        }
+    }
+
+    #[test]
+    fn u53_conversion_equals_the_cast() {
+        let mut st = stream_state(11, 0);
+        let edges = [0, 1, 2, (1 << 32) - 1, 1 << 32, (1 << 32) + 1, (1 << 52) - 1, 1 << 52, (1 << 53) - 1];
+        let random = (0..100_000).map(|_| {
+            st = st.wrapping_add(GAMMA);
+            mix64(st) >> 11
+        });
+        for b in edges.into_iter().chain(random) {
+            assert_eq!(u53_to_f64(b).to_bits(), (b as f64).to_bits(), "{b}");
         }
     }
 

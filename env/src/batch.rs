@@ -713,13 +713,26 @@ fn write_obs(
 /// channel-major block (which the lane loops fill with vector stores). Eight rows at a time are one
 /// contiguous run of 8·C values that LLVM writes with vector moves; writing the rows straight
 /// from the lane loop made it emit AVX-512 scatters, 14 % of a `sensors` step at N = 256 (perf).
+///
+/// With AVX2 the first 8 channels of 8 rows are one 8×8 register transpose (8 loads, 24 shuffles,
+/// 8 stores); LLVM's own code for the loop below took 17 instructions per `sensors` row
+/// (callgrind, 6 % of a step), the transpose 8. Both copy the same values.
 #[inline(always)]
 fn transpose_rows<const C: usize>(block: &[[f32; LANES]; C], real: usize, out: &mut [f32]) {
     debug_assert_eq!(out.len(), real * C);
     let mut groups = out.chunks_exact_mut(8 * C);
     for (g, dst) in (&mut groups).enumerate() {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        let first = if C >= 8 {
+            transpose8x8(block, 8 * g, dst);
+            8
+        } else {
+            0
+        };
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+        let first = 0;
         for r in 0..8 {
-            for i in 0..C {
+            for i in first..C {
                 dst[C * r + i] = block[i][8 * g + r];
             }
         }
@@ -728,6 +741,40 @@ fn transpose_rows<const C: usize>(block: &[[f32; LANES]; C], real: usize, out: &
     for (r, row) in groups.into_remainder().chunks_exact_mut(C).enumerate() {
         for i in 0..C {
             row[i] = block[i][done + r];
+        }
+    }
+}
+
+/// `dst[C·r + i] = block[i][lane + r]` for the channels `i < 8` and rows `r < 8`.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[inline(always)]
+fn transpose8x8<const C: usize>(block: &[[f32; LANES]; C], lane: usize, dst: &mut [f32]) {
+    use std::arch::x86_64::*;
+    assert!(C >= 8 && lane + 8 <= LANES && dst.len() >= 7 * C + 8);
+    // SAFETY: AVX2 is enabled at compile time; every load reads block[i][lane..lane + 8] and
+    // every store writes dst[C·r..C·r + 8], in bounds by the assertion.
+    unsafe {
+        let v: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(block[i].as_ptr().add(lane)));
+        // pairs of channels interleaved, then quadruples, then the 128-bit halves swapped
+        let lo = |a, b| _mm256_unpacklo_ps(a, b);
+        let hi = |a, b| _mm256_unpackhi_ps(a, b);
+        let t = [lo(v[0], v[1]), hi(v[0], v[1]), lo(v[2], v[3]), hi(v[2], v[3])];
+        let u = [lo(v[4], v[5]), hi(v[4], v[5]), lo(v[6], v[7]), hi(v[6], v[7])];
+        let s = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xee>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xee>(t[1], t[3]),
+        ];
+        let w = [
+            _mm256_shuffle_ps::<0x44>(u[0], u[2]),
+            _mm256_shuffle_ps::<0xee>(u[0], u[2]),
+            _mm256_shuffle_ps::<0x44>(u[1], u[3]),
+            _mm256_shuffle_ps::<0xee>(u[1], u[3]),
+        ];
+        for r in 0..4 {
+            _mm256_storeu_ps(dst.as_mut_ptr().add(C * r), _mm256_permute2f128_ps::<0x20>(s[r], w[r]));
+            _mm256_storeu_ps(dst.as_mut_ptr().add(C * (r + 4)), _mm256_permute2f128_ps::<0x31>(s[r], w[r]));
         }
     }
 }
@@ -852,7 +899,9 @@ impl BatchEnv {
                 truncated[l] = (live & trunc[l]) as u8;
             }
             // most steps end no episode and start none: skip the per-lane branches then
-            let any = (0..real).fold(false, |a, l| a | t.pending[l] | term[l] | trunc[l]);
+            // (an OR over bytes, which vectorises; the fold over bools ran lane by lane)
+            let flags = t.pending[..real].iter().zip(&term[..real]).zip(&trunc[..real]);
+            let any = flags.fold(0u8, |a, ((&p, &te), &tr)| a | p as u8 | te as u8 | tr as u8) != 0;
             for l in 0..if any { real } else { 0 } {
                 if t.pending[l] {
                     // NEXT_STEP autoreset: this call starts the new episode. The look-ahead's
@@ -967,5 +1016,34 @@ impl VecEnv for BatchEnv {
             values.extend_from_slice(&row);
         }
         Ok(Metrics { names, num_envs: n, values })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check_transpose<const C: usize>() {
+        let mut block = [[0f32; LANES]; C];
+        for (i, ch) in block.iter_mut().enumerate() {
+            for (l, v) in ch.iter_mut().enumerate() {
+                *v = (1000 * i + l) as f32;
+            }
+        }
+        for real in [0, 1, 7, 8, 13, 63, 64] {
+            let mut out = vec![-1f32; real * C];
+            transpose_rows(&block, real, &mut out);
+            for l in 0..real {
+                for i in 0..C {
+                    assert_eq!(out[l * C + i], block[i][l], "C = {C}, {real} rows: row {l}, channel {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn observation_rows_are_the_block_transposed() {
+        check_transpose::<9>();
+        check_transpose::<12>();
     }
 }

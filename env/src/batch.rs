@@ -714,9 +714,10 @@ fn write_obs(
 /// contiguous run of 8·C values that LLVM writes with vector moves; writing the rows straight
 /// from the lane loop made it emit AVX-512 scatters, 14 % of a `sensors` step at N = 256 (perf).
 ///
-/// With AVX2 the first 8 channels of 8 rows are one 8×8 register transpose (8 loads, 24 shuffles,
-/// 8 stores); LLVM's own code for the loop below took 17 instructions per `sensors` row
-/// (callgrind, 6 % of a step), the transpose 8. Both copy the same values.
+/// When AVX2 is enabled at compile time (the workspace's `target-cpu=native` on such a CPU) the
+/// first 8 channels of 8 rows are one 8×8 register transpose (8 loads, 24 shuffles, 8 stores):
+/// LLVM's own code for the plain loop took 17 instructions per `sensors` row (callgrind, 6 % of a
+/// step on an AVX2 EPYC), the transpose and the 9th channel about 7. Both copy the same values.
 #[inline(always)]
 fn transpose_rows<const C: usize>(block: &[[f32; LANES]; C], real: usize, out: &mut [f32]) {
     debug_assert_eq!(out.len(), real * C);

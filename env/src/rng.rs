@@ -33,7 +33,8 @@ pub fn next_uniform(state: &mut u64) -> f64 {
 /// `bits as f64` for `bits < 2⁵³`, exactly (the same value as the cast), in integer and
 /// floating-point operations that vectorise on AVX2. The cast itself needs AVX-512 to vectorise:
 /// without it LLVM moves every lane to a general register for a scalar `cvtsi2sd` (~10 instructions
-/// per 4 lanes, 8 % of a step's time on an AVX2 machine, perf).
+/// per 4 lanes; two of those `cvtsi2sd` were among the step's five hottest instructions in perf on
+/// an AVX2 machine).
 ///
 /// The high 21 bits become `2⁸⁴ + hi·2³²` and the low 32 bits `2⁵² + lo` by writing them into the
 /// mantissas of those powers of two; `(2⁸⁴ + hi·2³²) − (2⁸⁴ + 2⁵²)` is a multiple of 2³² below 2⁵³

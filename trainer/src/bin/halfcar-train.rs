@@ -30,7 +30,19 @@ enum Cmd {
     TunePreview(cli::tune_preview::TunePreviewArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+/// A failure is one `Error: what: why` line and exit code 1, without the backtrace that
+/// returning it from `main` prints where `RUST_BACKTRACE` is set (as `halfcar-env` does).
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Train(a) => cli::train::run(a),
         Cmd::Evaluate(a) => cli::evaluate::run(a),

@@ -30,8 +30,8 @@ enum Cmd {
     TunePreview(cli::tune_preview::TunePreviewArgs),
 }
 
-/// A failure is one `Error: what: why` line and exit code 1, without the backtrace that
-/// returning it from `main` prints where `RUST_BACKTRACE` is set (as `halfcar-env` does).
+/// As in `halfcar-env`: a failure is one `Error: what: why` line and exit code 1, without the
+/// backtrace that returning it from `main` would add wherever `RUST_BACKTRACE` is set.
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,

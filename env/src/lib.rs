@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 pub mod batch;
+pub mod cli;
 pub mod damper;
 pub mod linear;
 pub mod lqr;

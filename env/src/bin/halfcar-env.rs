@@ -162,18 +162,8 @@ fn parse_action(s: &str) -> Result<[f32; 2]> {
     Ok(a)
 }
 
-/// Prints a failure as one `Error: what: why` line (the causes joined by `: `) and exits with 1.
-/// Returning the error from `main` would print it and then, wherever `RUST_BACKTRACE` is set
-/// (CI, many development shells), a backtrace of the CLI code under a message about a config
-/// key or a range: noise for a user error. Panics, the real bugs, still print theirs.
 fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("Error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    halfcar_env::cli::exit(run())
 }
 
 fn run() -> Result<()> {

@@ -30,16 +30,8 @@ enum Cmd {
     TunePreview(cli::tune_preview::TunePreviewArgs),
 }
 
-/// As in `halfcar-env`: a failure is one `Error: what: why` line and exit code 1, without the
-/// backtrace that returning it from `main` would add wherever `RUST_BACKTRACE` is set.
 fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("Error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    halfcar_env::cli::exit(run())
 }
 
 fn run() -> anyhow::Result<()> {

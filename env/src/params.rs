@@ -220,6 +220,22 @@ pub enum RearRoad {
     Delayed,
 }
 
+/// What a road file (`road.source = "profile"` or `"crg"`) gives past either end of its data
+/// (MODEL.md §10).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Border {
+    /// The elevation at the nearest end (OpenCRG's "keep" mode; default).
+    #[default]
+    Hold,
+    /// The data again from its start (periodic continuation; the ends should match).
+    Repeat,
+    /// Elevation 0 outside the data.
+    Zero,
+    /// A car that would drive past either end is a config error.
+    Error,
+}
+
 /// Where the `preview` observation's look-ahead samples sit over the look-ahead P.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -49,15 +49,18 @@
 use crate::damper::{stepper_angle_deg, SemiActiveMap};
 use crate::linear::{PassiveReference, StateSpace};
 use crate::metrics::{WkFilter, METRIC_NAMES};
-use crate::model::{derivatives, rk4_combine, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES};
-use crate::params::{Config, ControlMode, ObservationPreset, RearRoad};
+use crate::model::{
+    derivatives, fast_max, rk4_combine, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES,
+};
+use crate::params::{Config, ControlMode, ObservationPreset, RearRoad, RoadSource};
 use crate::rng;
-use crate::road::{history_len, rear_delay_steps, start, RoadFilter};
+use crate::road::{history_len, rear_delay_steps, rng_start, start, Course, RoadFilter};
 use crate::team::Team;
 use halfcar_protocol::{check_actions_finite, check_step_buffers, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 use std::cell::RefCell;
+use std::sync::Arc;
 use std::sync::Mutex;
 
 /// Cars per tile. The kernel is written lane by lane over a tile; LLVM vectorises the lane loops.
@@ -102,6 +105,16 @@ struct Tile {
     ang_sum_f: L,
     ang_sum_r: L,
     samples: L,
+    // transient metrics (MODEL.md §10): peak |body, pitch, passenger acceleration|, max |travel|
+    // front/rear, max dynamic tyre force front/rear, Σ a_w⁴, MTVV's running mean square (from
+    // the episode start) and its maximum, physics steps beyond a travel limit
+    acc_peak: [L; 3],
+    travel_max: [L; 2],
+    tyre_max: [L; 2],
+    vdv4: L,
+    mtvv_run: L,
+    mtvv_max: L,
+    stops: L,
     /// front-road history for the delayed rear road: `hist_len` slots, ring indexed by `pos`
     hist: Vec<L>,
 }
@@ -130,6 +143,13 @@ impl Tile {
             ang_sum_f: Z,
             ang_sum_r: Z,
             samples: Z,
+            acc_peak: [Z; 3],
+            travel_max: [Z; 2],
+            tyre_max: [[f64::NEG_INFINITY; LANES]; 2],
+            vdv4: Z,
+            mtvv_run: Z,
+            mtvv_max: Z,
+            stops: Z,
             hist: vec![Z; hist_len],
         }
     }
@@ -149,8 +169,17 @@ impl Tile {
             &mut self.ang_sum_f,
             &mut self.ang_sum_r,
             &mut self.samples,
+            &mut self.vdv4,
+            &mut self.mtvv_max,
+            &mut self.stops,
         ] {
             a[l] = 0.0;
+        }
+        for a in self.acc_peak.iter_mut().chain(&mut self.travel_max) {
+            a[l] = 0.0;
+        }
+        for a in &mut self.tyre_max {
+            a[l] = f64::NEG_INFINITY;
         }
     }
 }
@@ -195,6 +224,17 @@ struct Kernel {
     static_f: f64,
     static_r: f64,
     substeps: usize,
+    /// the road has a random part (`road.source = "iso8608"`)
+    random: bool,
+    /// the road has a deterministic part (a file, a flat road's events), read from the course
+    det: bool,
+    /// a speed profile: the random road's AR step, the rear lag and the pitch moment per step
+    profile: bool,
+    /// the last row of the course's tables
+    last: usize,
+    /// MTVV's running mean square: `e^{−Δt/τ}` and `Δt/τ`, τ = 1 s
+    mtvv_decay: f64,
+    mtvv_gain: f64,
 }
 
 /// Advances every lane of a tile by one control period; writes the mean cost per lane.
@@ -205,24 +245,109 @@ struct Kernel {
 /// hence the same bits, at the speed of an `x86-64-v3` build (the software fallback steps ~15×
 /// slower).
 #[inline(never)]
-fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
+fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize, lanes: usize, cost: &mut L) {
     #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
     if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports both features the function is compiled for.
-        return unsafe { advance_tile_avx2_fma(t, u, k, pos, lanes, cost) };
+        return unsafe { advance_tile_avx2_fma(t, u, k, c, pos, lanes, cost) };
     }
-    advance_tile_body(t, u, k, pos, lanes, cost)
+    advance_tile_body(t, u, k, c, pos, lanes, cost)
 }
 
 /// [`advance_tile`] compiled for AVX2 + FMA.
 #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn advance_tile_avx2_fma(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
-    advance_tile_body(t, u, k, pos, lanes, cost)
+unsafe fn advance_tile_avx2_fma(
+    t: &mut Tile,
+    u: &Held,
+    k: &Kernel,
+    c: &Course,
+    pos: usize,
+    lanes: usize,
+    cost: &mut L,
+) {
+    advance_tile_body(t, u, k, c, pos, lanes, cost)
+}
+
+/// The road under each lane's wheels after physics step `s` of this control period: the
+/// random part (exact AR(1) step in time, or in each step's distance under a speed profile; the
+/// delayed rear road reads the front history) plus the course's deterministic part.
+#[inline(always)]
+fn advance_road(
+    t: &mut Tile,
+    k: &Kernel,
+    c: &Course,
+    pos: usize,
+    s: usize,
+    lanes: usize,
+    idx: &[usize; LANES],
+) -> (L, L) {
+    let mut qf1 = Z;
+    let mut qr1 = Z;
+    if k.random {
+        let mut n1 = Z;
+        let mut n2 = Z;
+        rng::normal_pairs(&mut t.rng, lanes, &mut n1, &mut n2);
+        if k.delayed {
+            // the newest sample is the look-ahead horizon, `lead` steps ahead of the front wheel;
+            // hist_len = lead + the rear wheel's largest lag + 2, so every index is in range
+            let newest = (pos + s + 1) % k.hist_len;
+            let prev = (pos + s) % k.hist_len;
+            let mut horizon = Z;
+            if k.profile {
+                for l in 0..lanes {
+                    let (phi, inn) = c.ar[idx[l]];
+                    horizon[l] = phi.mul_add(t.hist[prev][l], inn * n1[l]);
+                }
+            } else {
+                for l in 0..lanes {
+                    horizon[l] = k.road.next(t.hist[prev][l], n1[l]);
+                }
+            }
+            t.hist[newest] = horizon;
+            let hl = k.hist_len;
+            let front = (newest + hl - k.lead) % hl;
+            qf1 = t.hist[front];
+            if k.profile {
+                // each lane's rear wheel where the course puts it after this step
+                for l in 0..lanes {
+                    let (lag, frac) = c.lag[idx[l] + 1];
+                    let a = t.hist[(front + hl - lag) % hl][l];
+                    let b = t.hist[(front + 2 * hl - lag - 1) % hl][l];
+                    qr1[l] = (1.0 - frac) * a + frac * b;
+                }
+            } else {
+                let rear_a = (front + hl - k.delay.0) % hl;
+                let rear_b = (front + hl - k.delay.0 - 1) % hl;
+                let (a, b) = (&t.hist[rear_a], &t.hist[rear_b]);
+                for l in 0..lanes {
+                    qr1[l] = (1.0 - k.delay.1) * a[l] + k.delay.1 * b[l];
+                }
+            }
+        } else if k.profile {
+            for l in 0..lanes {
+                let (phi, inn) = c.ar[idx[l]];
+                qf1[l] = phi.mul_add(t.qf[l], inn * n1[l]);
+                qr1[l] = phi.mul_add(t.qr[l], inn * n2[l]);
+            }
+        } else {
+            for l in 0..lanes {
+                qf1[l] = k.road.next(t.qf[l], n1[l]);
+                qr1[l] = k.road.next(t.qr[l], n2[l]);
+            }
+        }
+    }
+    if k.det {
+        for l in 0..lanes {
+            qf1[l] += c.det_f[idx[l] + 1];
+            qr1[l] += c.det_r[idx[l] + 1];
+        }
+    }
+    (qf1, qr1)
 }
 
 #[inline(always)]
-fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usize, cost: &mut L) {
+fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize, lanes: usize, cost: &mut L) {
     assert!(lanes <= LANES);
     *cost = Z;
     let p = k.plant;
@@ -230,38 +355,20 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usiz
     let h2 = 0.5 * h;
     let h6 = h / 6.0;
     for s in 0..k.substeps {
-        let newest = (pos + s + 1) % k.hist_len;
-        // road update (exact AR(1) step); the delayed rear road reads the front history
-        let mut qf1 = Z;
-        let mut qr1 = Z;
-        let mut n1 = Z;
-        let mut n2 = Z;
-        rng::normal_pairs(&mut t.rng, lanes, &mut n1, &mut n2);
-        for l in 0..lanes {
-            qr1[l] = k.road.next(t.qr[l], n2[l]);
-        }
-        if k.delayed {
-            // the newest sample is the look-ahead horizon, `lead` steps ahead of the front wheel;
-            // hist_len = lead + whole delay + 2, so every index is in range without underflow
-            let prev = (pos + s) % k.hist_len;
-            let mut horizon = Z;
+        // each lane's row in the course's tables: its physics steps since the episode started
+        let mut idx = [0usize; LANES];
+        let mut mom = Z;
+        if k.det || k.profile {
             for l in 0..lanes {
-                horizon[l] = k.road.next(t.hist[prev][l], n1[l]);
-            }
-            t.hist[newest] = horizon;
-            let front = (newest + k.hist_len - k.lead) % k.hist_len;
-            let rear_a = (front + k.hist_len - k.delay.0) % k.hist_len;
-            let rear_b = (front + k.hist_len - k.delay.0 - 1) % k.hist_len;
-            qf1 = t.hist[front];
-            let (a, b) = (&t.hist[rear_a], &t.hist[rear_b]);
-            for l in 0..lanes {
-                qr1[l] = (1.0 - k.delay.1) * a[l] + k.delay.1 * b[l];
-            }
-        } else {
-            for l in 0..lanes {
-                qf1[l] = k.road.next(t.qf[l], n1[l]);
+                idx[l] = (t.steps[l] as usize).min(k.last - 1);
             }
         }
+        if k.profile {
+            for l in 0..lanes {
+                mom[l] = c.moment[idx[l]];
+            }
+        }
+        let (qf1, qr1) = advance_road(t, k, c, pos, s, lanes, &idx);
         for l in 0..lanes {
             let inp = StrutInput {
                 u_f: u.u_f[l],
@@ -270,6 +377,7 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usiz
                 c_comp_f: u.ccf[l],
                 c_ext_r: u.cer[l],
                 c_comp_r: u.ccr[l],
+                moment: mom[l],
             };
             let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
             let (q0f, q0r) = (t.qf[l], t.qr[l]);
@@ -314,8 +422,27 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, pos: usize, lanes: usiz
             }
             t.j_sum[l] += m * j;
             t.aw_sq[l] += m * aw * aw;
-            let lift = if f.f_tf > k.static_f || f.f_tr > k.static_r { m } else { 0.0 };
+            // a tyre whose dynamic force reaches its static load carries nothing: airborne
+            let lift = if f.f_tf >= k.static_f || f.f_tr >= k.static_r { m } else { 0.0 };
             t.liftoff[l] += lift;
+            // transient metrics; a masked sample offers 0 (or −∞) to the maxima, and a
+            // non-finite one (a diverged car) is ignored by `fast_max`'s order
+            for i in 0..3 {
+                t.acc_peak[i][l] = fast_max(y[i].abs() * m, t.acc_peak[i][l]);
+            }
+            let (df, dr) = (y[3].abs(), y[4].abs());
+            t.travel_max[0][l] = fast_max(df * m, t.travel_max[0][l]);
+            t.travel_max[1][l] = fast_max(dr * m, t.travel_max[1][l]);
+            let on = m > 0.0;
+            t.tyre_max[0][l] = fast_max(if on { f.f_tf } else { f64::NEG_INFINITY }, t.tyre_max[0][l]);
+            t.tyre_max[1][l] = fast_max(if on { f.f_tr } else { f64::NEG_INFINITY }, t.tyre_max[1][l]);
+            let aw2 = aw * aw;
+            t.vdv4[l] = (m * aw2).mul_add(aw2, t.vdv4[l]);
+            let run = k.mtvv_decay.mul_add(t.mtvv_run[l], k.mtvv_gain * aw2);
+            t.mtvv_run[l] = run;
+            t.mtvv_max[l] = fast_max(run * m, t.mtvv_max[l]);
+            let hit = (df > p.travel_limit) | (dr > p.travel_limit);
+            t.stops[l] += if hit { m } else { 0.0 };
             t.fsq_f[l] += m * u.u_f[l] * u.u_f[l];
             t.fsq_r[l] += m * u.u_r[l] * u.u_r[l];
             let pk = u.u_f[l].abs().max(u.u_r[l].abs()) * m;
@@ -341,6 +468,8 @@ struct Derived {
     inv_scales: Vec<f64>,
     /// the road channels' positions in the front-road history (preview presets)
     taps: Vec<Tap>,
+    /// the road every car drives, tabulated per physics step (MODEL.md §10)
+    course: Arc<Course>,
 }
 
 /// A road channel: the history sample `lag` steps behind the horizon, interpolated towards the
@@ -465,10 +594,20 @@ impl BatchEnv {
         let (obs_names, obs_scales) = observation_channels(&config);
         let sim = &config.sim;
         let delay = rear_delay_steps(config.vehicle.wheelbase(), config.road.speed, sim.dt);
-        let delayed = config.road.rear == RearRoad::Delayed;
+        let random = config.road.source == RoadSource::Iso8608;
+        let delayed = config.road.rear == RearRoad::Delayed && random;
         let lead = if delayed { config.road.lead_steps(sim.dt) } else { 0 };
-        let hist_len = if delayed { history_len(delay, lead) } else { 1 };
+        let episode_phys = sim.episode_steps() * sim.substeps as u64;
+        let course = Course::new(&config, (episode_phys + sim.substeps as u64) as usize)
+            .map_err(|e| EnvError::Config(e.to_string()))?;
+        let profile = config.road.has_profile();
+        let hist_len = match (delayed, profile) {
+            (false, _) => 1,
+            (true, false) => history_len(delay, lead),
+            (true, true) => course.hist_len,
+        };
         let (static_f, static_r) = static_tyre_loads(&config.vehicle);
+        const MTVV_TAU: f64 = 1.0;
         let kernel = Kernel {
             plant: Plant::from_config(&config),
             road: RoadFilter::new(&config.road, sim.dt),
@@ -480,10 +619,16 @@ impl BatchEnv {
             mult: reference.cost_multipliers(&config.cost.weights),
             wk: WkFilter::new(sim.dt),
             warmup: sim.warmup_steps() as f64,
-            episode_phys: (sim.episode_steps() * sim.substeps as u64) as f64,
+            episode_phys: episode_phys as f64,
             static_f,
             static_r,
             substeps: sim.substeps as usize,
+            random,
+            det: !course.surface.is_empty(),
+            profile,
+            last: course.len - 1,
+            mtvv_decay: (-sim.dt / MTVV_TAU).exp(),
+            mtvv_gain: sim.dt / MTVV_TAU,
         };
         let passive_c = config.damper.coefficients();
         let d = Derived {
@@ -493,6 +638,7 @@ impl BatchEnv {
             passive_angle: stepper_angle_deg(0.5 * (passive_c.0 + passive_c.1)),
             inv_scales: obs_scales.iter().map(|s| 1.0 / s).collect(),
             taps: road_taps(&config),
+            course: Arc::new(course),
         };
         let spec = EnvSpec {
             num_envs,
@@ -562,7 +708,7 @@ impl BatchEnv {
             for l in 0..LANES {
                 let car = ti * LANES + l;
                 t.rng[l] = rng::stream_state(seed, stream_of(car));
-                reset_lane(t, l, &k, 0);
+                reset_lane(t, l, &k, &self.d.course, 0);
                 t.clear_metrics(l);
             }
             let base = ti * LANES;
@@ -583,12 +729,30 @@ impl BatchEnv {
 }
 
 /// Starts a new episode in lane `l` of tile `t` (stream state already set).
-fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, pos: usize) {
-    let mode = if k.delayed { RearRoad::Delayed } else { RearRoad::Independent };
-    let (qf, qr, hist) = start(&k.road, mode, k.delay, k.lead, &mut t.rng[l]);
-    // the horizon (newest sample) goes to slot `pos`
-    for (age, v) in hist.iter().rev().enumerate() {
-        t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
+fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, c: &Course, pos: usize) {
+    let (mut qf, mut qr) = (0.0, 0.0);
+    if k.random {
+        let hist: Vec<f64> = if k.delayed && k.profile {
+            // the rear wheel where the course puts it at the start
+            let hist = rng_start(&k.road, k.hist_len, &mut t.rng[l]);
+            let (lag, frac) = c.lag[0];
+            let n = hist.len();
+            (qf, qr) = (hist[n - 1], (1.0 - frac) * hist[n - 1 - lag] + frac * hist[n - 2 - lag]);
+            hist
+        } else {
+            let mode = if k.delayed { RearRoad::Delayed } else { RearRoad::Independent };
+            let (f, r, hist) = start(&k.road, mode, k.delay, k.lead, &mut t.rng[l]);
+            (qf, qr) = (f, r);
+            hist.into()
+        };
+        // the horizon (newest sample) goes to slot `pos`
+        for (age, v) in hist.iter().rev().enumerate() {
+            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
+        }
+    }
+    if k.det {
+        qf += c.det_f[0];
+        qr += c.det_r[0];
     }
     t.qf[l] = qf;
     t.qr[l] = qr;
@@ -604,6 +768,7 @@ fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, pos: usize) {
     t.acc_p[l] = 0.0;
     t.steps[l] = 0.0;
     t.pending[l] = false;
+    t.mtvv_run[l] = 0.0;
 }
 
 /// The 9 `sensors` channels of lane `l`, SI.
@@ -870,7 +1035,7 @@ impl BatchEnv {
                 }
             }
             let mut cost = Z;
-            advance_tile(t, u, k, pos, lanes, &mut cost);
+            advance_tile(t, u, k, &d.course, pos, lanes, &mut cost);
             let end_pos = (pos + k.substeps) % k.hist_len;
             // flags, branch-free over the tile: a non-finite state or a displacement beyond the limit
             let mut term = [false; LANES];
@@ -910,7 +1075,7 @@ impl BatchEnv {
                     // where the stream of a car without look-ahead would be, so that every
                     // episode's road is the same for every `road.preview`.
                     rng::rewind_pairs(&mut t.rng[l], k.lead as u64);
-                    reset_lane(t, l, k, end_pos);
+                    reset_lane(t, l, k, &d.course, end_pos);
                 } else if term[l] | trunc[l] {
                     t.pending[l] = true;
                 }
@@ -984,12 +1149,15 @@ impl VecEnv for BatchEnv {
 
     fn metrics(&mut self) -> Result<Metrics, EnvError> {
         let n = self.num_cars();
+        let k = &self.d.kernel;
         let names: Vec<String> = METRIC_NAMES.iter().map(|s| s.to_string()).collect();
         let mut values = Vec::with_capacity(n * names.len());
         for car in 0..n {
             let (t, l) = (&self.tiles[car / LANES], car % LANES);
             let s = t.samples[l];
             let inv = if s > 0.0 { 1.0 / s } else { f64::NAN };
+            // extremes and doses of no sample are NaN, as every mean is
+            let measured = |v: f64| if s > 0.0 { v } else { f64::NAN };
             let rms = |i: usize| {
                 let m = t.sum[i][l] * inv;
                 (t.sumsq[i][l] * inv - m * m).max(0.0).sqrt()
@@ -1012,6 +1180,16 @@ impl VecEnv for BatchEnv {
                 t.sum[4][l] * inv,
                 t.ang_sum_f[l] * inv,
                 t.ang_sum_r[l] * inv,
+                measured(t.acc_peak[0][l]),
+                measured(t.acc_peak[1][l]),
+                measured(t.acc_peak[2][l]),
+                measured(t.travel_max[0][l]),
+                measured(t.travel_max[1][l]),
+                measured(1.0 - t.tyre_max[0][l] / k.static_f),
+                measured(1.0 - t.tyre_max[1][l] / k.static_r),
+                measured((t.vdv4[l] * k.h).sqrt().sqrt()),
+                measured(t.mtvv_max[l].sqrt()),
+                t.stops[l] * inv,
                 s,
             ];
             values.extend_from_slice(&row);

@@ -64,8 +64,9 @@ impl StateSpace {
 
     /// The plant with a linear damper of coefficient `c` (N·s/m) on both axles.
     pub fn with_damping(config: &Config, c: f64) -> Self {
-        let p = Plant::from_config(config);
-        let inp = StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: c, c_comp_f: c, c_ext_r: c, c_comp_r: c };
+        // unit displacements would touch the stops and lift the tyres: differentiate the smooth car
+        let p = Plant::from_config(config).smooth();
+        let inp = StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: c, c_comp_f: c, c_ext_r: c, c_comp_r: c, moment: 0.0 };
         let mut a = DMatrix::zeros(NX, NX);
         // The equations are linear for a symmetric damper: the columns are the responses to unit
         // states (exact up to rounding).
@@ -88,14 +89,22 @@ impl StateSpace {
         a[(11, 11)] = -w0;
         let mut b = DMatrix::zeros(NX, 2);
         for (k, u) in [(0, (1.0, 0.0)), (1, (0.0, 1.0))] {
-            let inp_u = StrutInput { u_f: u.0, u_r: u.1, c_ext_f: 0.0, c_comp_f: 0.0, c_ext_r: 0.0, c_comp_r: 0.0 };
+            let inp_u = StrutInput {
+                u_f: u.0,
+                u_r: u.1,
+                c_ext_f: 0.0,
+                c_comp_f: 0.0,
+                c_ext_r: 0.0,
+                c_comp_r: 0.0,
+                moment: 0.0,
+            };
             let (dx, _) = derivatives(&[0.0; 10], 0.0, 0.0, &inp_u, &Plant { kf: 0.0, kr: 0.0, ..p });
             for i in 0..10 {
                 b[(i, k)] = dx[i];
             }
         }
         let mut g = DMatrix::zeros(NX, 2);
-        let gain = std::f64::consts::TAU * road.n0 * (road.gq() * road.speed).sqrt();
+        let gain = std::f64::consts::TAU * road.n0 * (road.gq() * road.reference_speed()).sqrt();
         g[(10, 0)] = gain;
         g[(11, 1)] = gain;
         let w = DMatrix::from_diagonal_element(2, 2, 0.5);

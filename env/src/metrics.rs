@@ -4,7 +4,7 @@
 use rustfft::{num_complex::Complex, FftPlanner};
 
 /// Names of the per-car metrics reported by the batched env, in column order.
-pub const METRIC_NAMES: [&str; 18] = [
+pub const METRIC_NAMES: [&str; 28] = [
     "body_acc_rms",
     "pitch_acc_rms",
     "passenger_acc_rms",
@@ -22,6 +22,16 @@ pub const METRIC_NAMES: [&str; 18] = [
     "rear_travel_mean",
     "front_stepper_angle_deg",
     "rear_stepper_angle_deg",
+    "body_acc_peak",
+    "pitch_acc_peak",
+    "passenger_acc_peak",
+    "front_travel_max",
+    "rear_travel_max",
+    "front_tyre_load_min_ratio",
+    "rear_tyre_load_min_ratio",
+    "passenger_vdv",
+    "passenger_mtvv",
+    "bump_stop_fraction",
     "samples",
 ];
 

@@ -3,7 +3,7 @@
 //! Mechanical state (10): `[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur]`; the road
 //! `q_f, q_r` is an input. Displacements are from static equilibrium, up positive, θ nose-up.
 
-use crate::params::{Config, VehicleParams};
+use crate::params::{Config, TyreContact, VehicleParams};
 
 /// Index of each mechanical state.
 pub mod ix {
@@ -64,6 +64,15 @@ pub struct Plant {
     pub inv_muf: f64,
     /// 1/m_ur
     pub inv_mur: f64,
+    /// Largest dynamic tyre force the front tyre transmits, N: its static load with the
+    /// unilateral tyre (the wheel is airborne beyond it), +∞ with the linear tyre (MODEL.md §10).
+    pub tyre_cap_f: f64,
+    /// The same for the rear tyre, N.
+    pub tyre_cap_r: f64,
+    /// Travel at which the bump and rebound stops engage, m.
+    pub travel_limit: f64,
+    /// Bump-stop stiffness, N/m (0: none).
+    pub k_bs: f64,
 }
 
 impl Plant {
@@ -84,7 +93,23 @@ impl Plant {
             inv_i: 1.0 / v.pitch_inertia,
             inv_muf: 1.0 / v.front_unsprung_mass,
             inv_mur: 1.0 / v.rear_unsprung_mass,
+            tyre_cap_f: match v.tyre_contact {
+                TyreContact::Unilateral => static_tyre_loads(v).0,
+                TyreContact::Linear => f64::INFINITY,
+            },
+            tyre_cap_r: match v.tyre_contact {
+                TyreContact::Unilateral => static_tyre_loads(v).1,
+                TyreContact::Linear => f64::INFINITY,
+            },
+            travel_limit: v.travel_limit,
+            k_bs: v.bump_stop_stiffness,
         }
+    }
+
+    /// The same plant without its non-smooth parts (linear tyre, no bump stops): the model the
+    /// linearisation ([`crate::linear`]) differentiates.
+    pub fn smooth(self) -> Self {
+        Self { tyre_cap_f: f64::INFINITY, tyre_cap_r: f64::INFINITY, k_bs: 0.0, ..self }
     }
 
     /// From a whole config.
@@ -108,6 +133,9 @@ pub struct StrutInput {
     pub c_ext_r: f64,
     /// Rear damper coefficient in compression, N s/m.
     pub c_comp_r: f64,
+    /// Pitch moment of the longitudinal acceleration, `m_b h a_x`, N·m (MODEL.md §10; 0 at
+    /// constant speed).
+    pub moment: f64,
 }
 
 /// Forces of one evaluation (for metrics and tests).
@@ -123,10 +151,38 @@ pub struct Forces {
     pub damp_f: f64,
     /// Rear damper force, N.
     pub damp_r: f64,
-    /// Front dynamic tyre force k_tf (z_uf − q_f), N.
+    /// Front dynamic tyre force k_tf (z_uf − q_f), N (at most the static load with the
+    /// unilateral tyre).
     pub f_tf: f64,
     /// Rear dynamic tyre force, N.
     pub f_tr: f64,
+}
+
+/// `max(a, b)` as one vector instruction: `a` where `a > b`, else `b` (NaN gives `b`). Rust's
+/// `f64::max` must return the non-NaN operand, which costs a compare and a blend more per use.
+#[inline(always)]
+pub fn fast_max(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `min(a, b)` as one vector instruction: `a` where `a < b`, else `b`.
+#[inline(always)]
+pub fn fast_min(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// How far the travel `d` is beyond the stops at `±lim`: `d − lim` above, `d + lim` below, else 0.
+#[inline(always)]
+pub fn beyond_stops(d: f64, lim: f64) -> f64 {
+    d - fast_min(fast_max(d, -lim), lim)
 }
 
 /// The coefficient of Eq. 1 at strut velocity `v`: `c_ext` in extension (V > 0), `c_comp` otherwise.
@@ -145,12 +201,14 @@ pub fn damper_force(v: f64, c_ext: f64, c_comp: f64) -> f64 {
     damper_coefficient(v, c_ext, c_comp) * v
 }
 
-/// Time derivative of the 10 mechanical states (MODEL.md §2) at road `(q_f, q_r)`.
+/// Time derivative of the 10 mechanical states (MODEL.md §2, with §10's unilateral tyre, bump
+/// stops and pitch moment) at road `(q_f, q_r)`.
 ///
 /// Returns `(ẋ, forces)`. Written with plain scalar arithmetic so that the batched kernel, which
 /// inlines the same code, computes bit-identical results. The fused multiply-adds (`mul_add`,
-/// exactly rounded on every target) are 12 of the ~40 operations: fewer instructions and one
-/// rounding instead of two.
+/// exactly rounded on every target) are 15 of the ~50 operations: fewer instructions and one
+/// rounding instead of two. With the linear tyre (`tyre_cap = +∞`), no stops (`k_bs = 0`) and no
+/// moment the added terms are exact zeros, so the result is §2's to the bit.
 #[inline(always)]
 pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plant) -> ([f64; 10], Forces) {
     let [zp, zb, th, zuf, zur, vp, vb, w, vuf, vur] = *x;
@@ -163,13 +221,13 @@ pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plan
     let c_r = damper_coefficient(v_r, inp.c_ext_r, inp.c_comp_r);
     let damp_f = c_f * v_f;
     let damp_r = c_r * v_r;
-    let f_f = p.kf.mul_add(d_f, c_f.mul_add(v_f, -inp.u_f));
-    let f_r = p.kr.mul_add(d_r, c_r.mul_add(v_r, -inp.u_r));
-    let f_tf = p.ktf * (zuf - q_f);
-    let f_tr = p.ktr * (zur - q_r);
+    let f_f = p.k_bs.mul_add(beyond_stops(d_f, p.travel_limit), p.kf.mul_add(d_f, c_f.mul_add(v_f, -inp.u_f)));
+    let f_r = p.k_bs.mul_add(beyond_stops(d_r, p.travel_limit), p.kr.mul_add(d_r, c_r.mul_add(v_r, -inp.u_r)));
+    let f_tf = fast_min(p.ktf * (zuf - q_f), p.tyre_cap_f);
+    let f_tr = fast_min(p.ktr * (zur - q_r), p.tyre_cap_r);
     let acc_p = -f_s * p.inv_mp;
     let acc_b = (f_s - f_f - f_r) * p.inv_mb;
-    let acc_th = p.b.mul_add(f_r, (-p.a).mul_add(f_f, p.e * f_s)) * p.inv_i;
+    let acc_th = p.b.mul_add(f_r, (-p.a).mul_add(f_f, p.e.mul_add(f_s, inp.moment))) * p.inv_i;
     let acc_uf = (f_f - f_tf) * p.inv_muf;
     let acc_ur = (f_r - f_tr) * p.inv_mur;
     ([vp, vb, w, vuf, vur, acc_p, acc_b, acc_th, acc_uf, acc_ur], Forces { f_s, f_f, f_r, damp_f, damp_r, f_tf, f_tr })
@@ -240,7 +298,7 @@ mod tests {
     use super::*;
 
     fn passive_input(c: f64) -> StrutInput {
-        StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: c, c_comp_f: c, c_ext_r: c, c_comp_r: c }
+        StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: c, c_comp_f: c, c_ext_r: c, c_comp_r: c, moment: 0.0 }
     }
 
     #[test]
@@ -295,7 +353,7 @@ mod tests {
         x[ix::TH] = 0.02;
         x[ix::VUF] = 0.3;
         let inp =
-            StrutInput { u_f: 0.0, u_r: 0.0, c_ext_f: 2502.0, c_comp_f: 1034.0, c_ext_r: 2502.0, c_comp_r: 1034.0 };
+            StrutInput { c_ext_f: 2502.0, c_comp_f: 1034.0, c_ext_r: 2502.0, c_comp_r: 1034.0, ..Default::default() };
         let mut e = energy(&x, &v);
         let e0 = e;
         for _ in 0..5000 {

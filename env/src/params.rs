@@ -81,6 +81,31 @@ pub struct VehicleParams {
     pub seat_damping: f64,
     /// Distance e of the seat ahead of the CG, m (negative = behind).
     pub seat_offset: f64,
+    /// `unilateral` (default: the tyre pushes but never pulls, the wheel flies while its total
+    /// load would be negative) or `linear` (the paper's tyre, which can pull the wheel down).
+    /// MODEL.md §10.
+    pub tyre_contact: TyreContact,
+    /// Suspension travel from static equilibrium at which the bump (compression) and rebound
+    /// (extension) stops engage, m (default 0.08, both directions).
+    pub travel_limit: f64,
+    /// Stiffness of the bump and rebound stops beyond `travel_limit`, N/m (default 150 000;
+    /// 0 = no stops, the paper's suspension).
+    pub bump_stop_stiffness: f64,
+    /// Height h of the body's CG above the ground, m (default 0.55): under a speed profile the
+    /// longitudinal acceleration a_x adds `m_b h a_x` to the pitch equation (braking pitches
+    /// the nose down). No effect at constant speed.
+    pub cg_height: f64,
+}
+
+/// Tyre–road contact (MODEL.md §10).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TyreContact {
+    /// The tyre pushes but never pulls: dynamic tyre force `min(k_t t, F_static)`.
+    #[default]
+    Unilateral,
+    /// The paper's linear spring, which stays on the road whatever the load (MODEL.md §2).
+    Linear,
 }
 
 impl Default for VehicleParams {
@@ -103,6 +128,10 @@ impl Default for VehicleParams {
             seat_stiffness,
             seat_damping,
             seat_offset: 0.4,
+            tyre_contact: TyreContact::Unilateral,
+            travel_limit: 0.08,
+            bump_stop_stiffness: 150_000.0,
+            cg_height: 0.55,
         }
     }
 }
@@ -294,6 +323,111 @@ pub struct RoadParams {
     /// stream `s + i`. Not written to the config JSON when 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub streams: u64,
+    /// What the road is (MODEL.md §10): `iso8608` (the random road of §4, default), `flat`,
+    /// `profile` (a CSV file `x,z` in metres) or `crg` (an ASAM OpenCRG file).
+    pub source: RoadSource,
+    /// The road file of `source = "profile"` or `"crg"`. A relative path in a config file is
+    /// relative to that file's folder; given with `--set` or through the API, to the working
+    /// directory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+    /// The lateral position v of the track on an OpenCRG road, m (0 = its reference line).
+    pub crg_v: f64,
+    /// Past either end of a road file: `hold` (default, the end elevation: OpenCRG's keep mode),
+    /// `repeat`, `zero` or `error`.
+    pub border: Border,
+    /// Where the front tyre starts, m: x_0 of `x(t) = x_0 + ∫V dt` (on an OpenCRG road
+    /// `u = reference_line_start_u + x`; on a CSV profile the file's own x).
+    pub start: f64,
+    /// Bumps, potholes and steps added to any source (`[[road.events]]`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<RoadEvent>,
+    /// Piecewise-linear speed V(t): `[[t0, V0], [t1, V1], ...]` (s, m/s; t strictly increasing,
+    /// V >= 0), held outside its points. Replaces `speed` when set; the cost's normalisation
+    /// then uses the profile's first speed (its largest if the profile starts from rest).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub speed_profile: Vec<[f64; 2]>,
+}
+
+/// Road sources (MODEL.md §10).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RoadSource {
+    /// The ISO 8608 random road (MODEL.md §4), generated in distance.
+    #[default]
+    Iso8608,
+    /// A perfectly flat road (events only).
+    Flat,
+    /// A CSV profile `x,z` (m), linear between its points.
+    Profile,
+    /// An ASAM OpenCRG file, the line `v = crg_v`.
+    Crg,
+}
+
+impl RoadSource {
+    /// Whether the road is the same function z(x) for every car (not random).
+    pub fn is_deterministic(self) -> bool {
+        self != RoadSource::Iso8608
+    }
+}
+
+/// The kinds of [`RoadEvent`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// A cosine bump `h/2 (1 − cos(2π s/ℓ))` over `0 ≤ s ≤ ℓ`.
+    Bump,
+    /// The same shape downwards, `depth` deep.
+    Pothole,
+    /// `height` for `s ≥ 0` (a kerb; negative for a step down).
+    Step,
+}
+
+/// One road event at distance `at` along the track (MODEL.md §10), added to the source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoadEvent {
+    /// `bump`, `pothole` or `step`.
+    pub kind: EventKind,
+    /// Where it starts, m (the same x as `road.start`).
+    pub at: f64,
+    /// Height h of a bump or step, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height: Option<f64>,
+    /// Depth of a pothole, m (> 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<f64>,
+    /// Length ℓ of a bump or pothole, m (> 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<f64>,
+}
+
+impl RoadEvent {
+    /// The event's elevation at x, m.
+    #[inline]
+    pub fn elevation(&self, x: f64) -> f64 {
+        let s = x - self.at;
+        match self.kind {
+            EventKind::Step => {
+                if s >= 0.0 {
+                    self.height.unwrap_or(0.0)
+                } else {
+                    0.0
+                }
+            }
+            EventKind::Bump | EventKind::Pothole => {
+                let l = self.length.unwrap_or(0.0);
+                if !(0.0..=l).contains(&s) {
+                    return 0.0;
+                }
+                let h = match self.kind {
+                    EventKind::Bump => self.height.unwrap_or(0.0),
+                    _ => -self.depth.unwrap_or(0.0),
+                };
+                0.5 * h * (1.0 - (std::f64::consts::TAU * s / l).cos())
+            }
+        }
+    }
 }
 
 fn is_zero(v: &u64) -> bool {
@@ -317,6 +451,13 @@ impl Default for RoadParams {
             preview_samples: 8,
             preview_spacing: PreviewSpacing::Uniform,
             streams: 0,
+            source: RoadSource::Iso8608,
+            file: None,
+            crg_v: 0.0,
+            border: Border::Hold,
+            start: 0.0,
+            events: Vec::new(),
+            speed_profile: Vec::new(),
         }
     }
 }
@@ -326,18 +467,31 @@ impl RoadParams {
     pub fn gq(&self) -> f64 {
         self.roughness.unwrap_or_else(|| self.class.unwrap_or(RoadClass::C).roughness())
     }
-    /// Filter corner frequency f0 = n00·V, Hz.
+    /// The speed the road's statistics and the cost's normalisation refer to, m/s: `speed`, or
+    /// with a speed profile its first speed (its largest if it starts from rest).
+    pub fn reference_speed(&self) -> f64 {
+        match self.speed_profile.first() {
+            None => self.speed,
+            Some(&[_, v0]) if v0 > 0.0 => v0,
+            Some(_) => self.speed_profile.iter().map(|p| p[1]).fold(0.0, f64::max),
+        }
+    }
+    /// Whether the road is driven at a varying speed (`speed_profile` is set).
+    pub fn has_profile(&self) -> bool {
+        !self.speed_profile.is_empty()
+    }
+    /// Filter corner frequency f0 = n00·V at the reference speed, Hz.
     pub fn f0(&self) -> f64 {
-        self.n00 * self.speed
+        self.n00 * self.reference_speed()
     }
     /// Stationary road variance σ² = π G_q n0² V / (2 f0), m².
     pub fn variance(&self) -> f64 {
-        std::f64::consts::PI * self.gq() * self.n0 * self.n0 * self.speed / (2.0 * self.f0())
+        std::f64::consts::PI * self.gq() * self.n0 * self.n0 * self.reference_speed() / (2.0 * self.f0())
     }
     /// One-sided temporal PSD of the filtered road at frequency f (Hz), m²/Hz:
     /// `G_q n0² V / (f² + f0²)`.
     pub fn psd(&self, f: f64) -> f64 {
-        self.gq() * self.n0 * self.n0 * self.speed / (f * f + self.f0() * self.f0())
+        self.gq() * self.n0 * self.n0 * self.reference_speed() / (f * f + self.f0() * self.f0())
     }
     /// The look-ahead in physics steps of `dt`: `round(preview / dt)`.
     pub fn lead_steps(&self, dt: f64) -> usize {
@@ -564,9 +718,16 @@ fn json_to_toml(v: &serde_json::Value, path: &str) -> Result<Option<toml::Value>
     }))
 }
 
-/// Accepts `class = "C"` in any case (and rejects anything but A..H with the allowed set).
+/// Accepts `class = "C"` in any case (and rejects anything but A..H with the allowed set). A road
+/// that is one track by nature (a road file, a flat road, events) gets `rear = "delayed"` unless
+/// the key is given (then [`Config::validate`] refuses `independent` with the reason).
 fn normalise_table(t: &mut toml::Table) -> Result<(), ConfigError> {
     if let Some(toml::Value::Table(road)) = t.get_mut("road") {
+        let deterministic = matches!(road.get("source"), Some(toml::Value::String(s)) if s != "iso8608");
+        let events = matches!(road.get("events"), Some(toml::Value::Array(a)) if !a.is_empty());
+        if (deterministic || events) && !road.contains_key("rear") {
+            road.insert("rear".into(), toml::Value::String("delayed".into()));
+        }
         if let Some(v) = road.get_mut("class") {
             let s = match &*v {
                 toml::Value::String(s) => s.clone(),
@@ -627,22 +788,36 @@ impl Config {
 
     /// Parses a TOML document, applies `--set` style overrides, then validates.
     pub fn from_toml_with_overrides(s: &str, overrides: &[String]) -> Result<Self, ConfigError> {
-        let mut t: toml::Table = s.parse().map_err(de_err)?;
-        apply_overrides(&mut t, overrides)?;
-        normalise_table(&mut t)?;
-        let c: Config = Config::deserialize(toml::Value::Table(t)).map_err(de_err)?;
-        c.validate()?;
-        Ok(c)
+        let t: toml::Table = s.parse().map_err(de_err)?;
+        Self::from_table_with_overrides(t, overrides)
     }
 
-    /// Reads an optional TOML file and applies overrides.
+    /// Reads an optional TOML file and applies overrides. A relative `road.file` in the file is
+    /// taken relative to the file's folder (one given by an override, to the working directory).
     pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
         let text = match path {
             Some(p) => std::fs::read_to_string(p)
                 .map_err(|e| ConfigError::Io { path: p.display().to_string(), reason: e.to_string() })?,
             None => String::new(),
         };
-        Self::from_toml_with_overrides(&text, overrides)
+        let dir = path.and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty());
+        let mut t: toml::Table = text.parse().map_err(de_err)?;
+        if let (Some(dir), Some(toml::Value::Table(road))) = (dir, t.get_mut("road")) {
+            if let Some(toml::Value::String(f)) = road.get_mut("file") {
+                if Path::new(f.as_str()).is_relative() {
+                    *f = dir.join(&*f).display().to_string();
+                }
+            }
+        }
+        Self::from_table_with_overrides(t, overrides)
+    }
+
+    fn from_table_with_overrides(mut t: toml::Table, overrides: &[String]) -> Result<Self, ConfigError> {
+        apply_overrides(&mut t, overrides)?;
+        normalise_table(&mut t)?;
+        let c: Config = Config::deserialize(toml::Value::Table(t)).map_err(de_err)?;
+        c.validate()?;
+        Ok(c)
     }
 
     /// Parses the JSON form (the control plane's), validating it. The JSON goes through the same
@@ -708,6 +883,16 @@ impl Config {
                 v.cg_to_rear_axle, v.cg_to_front_axle
             ),
         )?;
+        range("vehicle.travel_limit", v.travel_limit, 0.0, 1.0, true, "a finite number > 0 and <= 1 m")?;
+        range(
+            "vehicle.bump_stop_stiffness",
+            v.bump_stop_stiffness,
+            0.0,
+            1e9,
+            false,
+            "a finite number >= 0 and <= 1e9 N/m (0 = no bump stops)",
+        )?;
+        range("vehicle.cg_height", v.cg_height, 0.0, 5.0, false, "a finite number >= 0 and <= 5 m")?;
         range("damper.extension", self.damper.extension, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
         range("damper.compression", self.damper.compression, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
         let r = &self.road;
@@ -767,7 +952,9 @@ impl Config {
         }
         // the delayed rear road keeps wheelbase / (speed · dt) past front-road samples per car:
         // bounded, so that no config can make an env allocate without limit (80 KB per car here)
-        let delay = self.vehicle.wheelbase() / (self.road.speed * s.dt);
+        self.validate_track()?;
+        // with a speed profile the delay varies; the road checks it over the episode
+        let delay = if r.has_profile() { 0.0 } else { self.vehicle.wheelbase() / (self.road.speed * s.dt) };
         if self.road.rear == RearRoad::Delayed && (delay.is_nan() || delay > MAX_DELAY_STEPS) {
             return Err(ConfigError::OutOfRange {
                 key: "road.speed".into(),
@@ -817,6 +1004,23 @@ impl Config {
                 ),
             });
         }
+        if needs_track && (r.source.is_deterministic() || !r.events.is_empty() || r.has_profile()) {
+            let (key, value) = if r.has_profile() {
+                ("road.speed_profile", format!("{:?}", r.speed_profile))
+            } else if r.source.is_deterministic() {
+                ("road.source", format!("{:?}", r.source).to_lowercase())
+            } else {
+                ("road.events", format!("{} events", r.events.len()))
+            };
+            return Err(ConfigError::OutOfRange {
+                key: key.into(),
+                value,
+                allowed: "road preview (road.preview > 0 or a preview observation) only on the random road \
+                          (road.source = \"iso8608\") at a constant road.speed without road.events: the look-ahead \
+                          reads the random road's history"
+                    .into(),
+            });
+        }
         let c = &self.control;
         range("control.max_force", c.max_force, 0.0, 1e6, false, "a finite number >= 0 and <= 1e6 N")?;
         range("control.min_damping", c.min_damping, 0.0, 1e7, false, "a finite number >= 0 and <= 1e7 N s/m")?;
@@ -837,6 +1041,116 @@ impl Config {
                 value: format!("{:?}", self.cost.weights),
                 allowed: "at least one weight > 0".into(),
             });
+        }
+        Ok(())
+    }
+}
+
+impl Config {
+    /// The keys of MODEL.md §10's road: sources, file, events, speed profile, rear relation.
+    fn validate_track(&self) -> Result<(), ConfigError> {
+        let r = &self.road;
+        let bad = |key: &str, value: String, allowed: &str| -> Result<(), ConfigError> {
+            Err(ConfigError::OutOfRange { key: key.into(), value, allowed: allowed.into() })
+        };
+        let finite = |key: &str, v: f64, lim: f64| -> Result<(), ConfigError> {
+            if v.is_finite() && v.abs() <= lim {
+                Ok(())
+            } else {
+                bad(key, v.to_string(), &format!("a finite number in [-{lim:e}, {lim:e}] m"))
+            }
+        };
+        finite("road.crg_v", r.crg_v, 1e4)?;
+        finite("road.start", r.start, 1e7)?;
+        match (r.source, &r.file) {
+            (RoadSource::Profile | RoadSource::Crg, None) => {
+                return bad(
+                    "road.file",
+                    "(not set)".into(),
+                    &format!(
+                        "the path of the {} file that road.source = \"{}\" reads",
+                        if r.source == RoadSource::Crg { "OpenCRG" } else { "CSV x,z" },
+                        if r.source == RoadSource::Crg { "crg" } else { "profile" }
+                    ),
+                )
+            }
+            (RoadSource::Iso8608 | RoadSource::Flat, Some(f)) => {
+                return bad(
+                    "road.file",
+                    format!("{f:?}"),
+                    "only with road.source = \"profile\" or \"crg\" (set the source, or remove the file)",
+                )
+            }
+            (_, Some(f)) if f.is_empty() => return bad("road.file", "\"\"".into(), "a file path"),
+            _ => {}
+        }
+        for (i, e) in r.events.iter().enumerate() {
+            let key = |k: &str| format!("road.events[{i}].{k}");
+            finite(&key("at"), e.at, 1e7)?;
+            let (need, refuse): (&[&str], &[&str]) = match e.kind {
+                EventKind::Bump => (&["height", "length"], &["depth"]),
+                EventKind::Pothole => (&["depth", "length"], &["height"]),
+                EventKind::Step => (&["height"], &["depth", "length"]),
+            };
+            let get = |k: &str| match k {
+                "height" => e.height,
+                "depth" => e.depth,
+                _ => e.length,
+            };
+            let kind = format!("{:?}", e.kind).to_lowercase();
+            for k in need {
+                match get(k) {
+                    None => return bad(&key(k), "(not set)".into(), &format!("required for kind = \"{kind}\"")),
+                    Some(v) if *k == "height" => {
+                        if !(v.is_finite() && v.abs() <= 1.0) {
+                            return bad(&key(k), v.to_string(), "a finite number in [-1, 1] m");
+                        }
+                    }
+                    Some(v) => {
+                        if !(v.is_finite() && v > 0.0 && v <= 1e4) {
+                            return bad(&key(k), v.to_string(), "a finite number > 0 and <= 1e4 m");
+                        }
+                    }
+                }
+            }
+            for k in refuse {
+                if let Some(v) = get(k) {
+                    return bad(
+                        &key(k),
+                        v.to_string(),
+                        &format!("not a key of kind = \"{kind}\" (it takes {})", need.join(" and ")),
+                    );
+                }
+            }
+        }
+        if (r.source.is_deterministic() || !r.events.is_empty()) && r.rear == RearRoad::Independent {
+            return bad(
+                "road.rear",
+                "\"independent\"".into(),
+                "\"delayed\" (the default here): on a road file, a flat road or with road.events the rear wheel \
+                 meets the front wheel's road L metres later; an independent rear road exists only for the \
+                 random road without events",
+            );
+        }
+        let p = &r.speed_profile;
+        for (i, pt) in p.iter().enumerate() {
+            let [t, v] = *pt;
+            if !(t.is_finite() && t.abs() <= 1e6) {
+                return bad(&format!("road.speed_profile[{i}][0]"), t.to_string(), "a finite time in [-1e6, 1e6] s");
+            }
+            if !(v.is_finite() && (0.0..=100.0).contains(&v)) {
+                return bad(&format!("road.speed_profile[{i}][1]"), v.to_string(), "a speed >= 0 and <= 100 m/s");
+            }
+            if i > 0 && t <= p[i - 1][0] {
+                return bad(
+                    &format!("road.speed_profile[{i}][0]"),
+                    t.to_string(),
+                    &format!("a time after the previous point's {} s (times strictly increasing)", p[i - 1][0]),
+                );
+            }
+        }
+        if r.has_profile() && r.reference_speed() <= 0.0 {
+            return bad("road.speed_profile", format!("{p:?}"), "a profile with some speed > 0 (the car must move)");
         }
         Ok(())
     }

@@ -43,6 +43,27 @@ pub struct Summary {
     pub front_stepper_angle_deg: f64,
     /// Mean rear stepper-motor angle, degrees.
     pub rear_stepper_angle_deg: f64,
+    /// Peak |body acceleration|, m/s² (MODEL.md §10's transient metrics from here on: each the
+    /// mean over cars of every car's value; on a deterministic road all cars' values are equal).
+    pub body_acc_peak: f64,
+    /// Peak |pitch acceleration|, rad/s².
+    pub pitch_acc_peak: f64,
+    /// Peak |passenger acceleration|, m/s².
+    pub passenger_acc_peak: f64,
+    /// Largest |front suspension travel|, m.
+    pub front_travel_max: f64,
+    /// Largest |rear suspension travel|, m.
+    pub rear_travel_max: f64,
+    /// Smallest front tyre load over its static load (0 = airborne; < 0 only with the linear tyre).
+    pub front_tyre_load_min_ratio: f64,
+    /// Smallest rear tyre load over its static load.
+    pub rear_tyre_load_min_ratio: f64,
+    /// ISO 2631-1 vibration dose value of the Wk-weighted passenger acceleration, m/s^1.75.
+    pub passenger_vdv: f64,
+    /// ISO 2631-1 maximum transient vibration value (running RMS, τ = 1 s), m/s².
+    pub passenger_mtvv: f64,
+    /// Fraction of time either strut is beyond its travel limit (on its bump or rebound stop).
+    pub bump_stop_fraction: f64,
     /// Number of cars.
     pub cars: usize,
 }
@@ -93,6 +114,16 @@ impl Summary {
             rear_force_rms: qmean("rear_force_rms"),
             front_stepper_angle_deg: mean("front_stepper_angle_deg"),
             rear_stepper_angle_deg: mean("rear_stepper_angle_deg"),
+            body_acc_peak: mean("body_acc_peak"),
+            pitch_acc_peak: mean("pitch_acc_peak"),
+            passenger_acc_peak: mean("passenger_acc_peak"),
+            front_travel_max: mean("front_travel_max"),
+            rear_travel_max: mean("rear_travel_max"),
+            front_tyre_load_min_ratio: mean("front_tyre_load_min_ratio"),
+            rear_tyre_load_min_ratio: mean("rear_tyre_load_min_ratio"),
+            passenger_vdv: mean("passenger_vdv"),
+            passenger_mtvv: mean("passenger_mtvv"),
+            bump_stop_fraction: mean("bump_stop_fraction"),
             cars: r.len(),
         }
     }
@@ -105,7 +136,7 @@ impl Summary {
 
     /// A human-readable table (the non-JSON output of `simulate`).
     pub fn table(&self) -> String {
-        let rows: [(&str, String, &str); 16] = [
+        let rows: [(&str, String, &str); 24] = [
             ("body acceleration RMS", format!("{:.4}", self.body_acc_rms), "m/s²"),
             ("pitch acceleration RMS", format!("{:.4}", self.pitch_acc_rms), "rad/s²"),
             ("passenger acceleration RMS", format!("{:.4}", self.passenger_acc_rms), "m/s²"),
@@ -125,6 +156,18 @@ impl Summary {
                 format!("{:.2} / {:.2}", self.front_stepper_angle_deg, self.rear_stepper_angle_deg),
                 "deg",
             ),
+            (
+                "peak acceleration body / pitch / passenger",
+                format!("{:.3} / {:.3} / {:.3}", self.body_acc_peak, self.pitch_acc_peak, self.passenger_acc_peak),
+                "m/s², rad/s²",
+            ),
+            ("max front suspension travel", format!("{:.5}", self.front_travel_max), "m"),
+            ("max rear suspension travel", format!("{:.5}", self.rear_travel_max), "m"),
+            ("min front tyre load / static", format!("{:.3}", self.front_tyre_load_min_ratio), ""),
+            ("min rear tyre load / static", format!("{:.3}", self.rear_tyre_load_min_ratio), ""),
+            ("passenger VDV (ISO 2631-1)", format!("{:.4}", self.passenger_vdv), "m/s^1.75"),
+            ("passenger MTVV (ISO 2631-1)", format!("{:.4}", self.passenger_mtvv), "m/s²"),
+            ("bump-stop fraction", format!("{:.5}", self.bump_stop_fraction), ""),
             ("cars", self.cars.to_string(), ""),
         ];
         let w = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);

@@ -259,6 +259,7 @@ fn kernel_equals_the_scalar_reference_model() {
                     c_comp_f: 1034.0,
                     c_ext_r: 2502.0,
                     c_comp_r: 1034.0,
+                    moment: 0.0,
                 };
                 rk4_step(x, q0, q1, c.sim.dt, &inp, &plant);
                 let s = env.state(i);

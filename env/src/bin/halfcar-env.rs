@@ -8,6 +8,7 @@
 //!   fixture of the clients' bit-for-bit tests).
 //! * `bench-ipc`: lockstep round trip and throughput over shared memory versus in-process.
 //! * `config`: the effective config as JSON.
+//! * `road`: what car 0's wheels meet, one row per physics step (t, x, V, q_f, q_r).
 //! * `soak`: many sessions through one server for a long time, with sessions opened and closed
 //!   meanwhile; checks memory and that no step is lost.
 
@@ -21,6 +22,8 @@ use std::time::Duration;
 
 #[path = "halfcar-env/bench_ipc.rs"]
 mod bench_ipc;
+#[path = "halfcar-env/road.rs"]
+mod road;
 #[path = "halfcar-env/soak.rs"]
 mod soak;
 
@@ -129,6 +132,9 @@ enum Cmd {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// Print what car 0's wheels meet, one row per physics step: time, front contact point x,
+    /// speed V and the road under the front and rear tyre (a table, or CSV `t,x,V,q_f,q_r`).
+    Road(road::RoadArgs),
 }
 
 /// Where `simulate` runs its cars.
@@ -264,6 +270,7 @@ fn run() -> Result<()> {
         }
         Cmd::BenchIpc(args) => bench_ipc::run(args)?,
         Cmd::Soak(args) => soak::run(args)?,
+        Cmd::Road(args) => road::run(args)?,
     }
     Ok(())
 }

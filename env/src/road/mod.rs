@@ -1,7 +1,18 @@
-//! ISO 8608 road as first-order filtered white noise (MODEL.md §4), integrated exactly.
+//! The road a car meets (MODEL.md §4 and §10).
 //!
+//! Here: the ISO 8608 road as first-order filtered white noise, integrated exactly:
 //! `q̇ = −2π f0 q + 2π n0 √(G_q V) w`, w of two-sided spectral density 1/2; sampled every Δt:
-//! `q_{k+1} = φ q_k + σ √(1−φ²) ξ_k`, `φ = exp(−2π f0 Δt)`, `σ² = π G_q n0² V / (2 f0)`.
+//! `q_{k+1} = φ q_k + σ √(1−φ²) ξ_k`, `φ = exp(−2π f0 Δt)`, `σ² = π G_q n0² V / (2 f0)`; in
+//! distance under a speed profile ([`course::distance_filter`]). [`course`]: sources, events and
+//! speed together; [`crg`] and [`profile`]: the road files; [`speed`]: V(t) and its distance.
+
+pub mod course;
+pub mod crg;
+pub mod file_error;
+pub mod profile;
+pub mod speed;
+
+pub use course::{Course, Surface, Track};
 
 use crate::params::{RearRoad, RoadParams};
 use crate::rng;
@@ -121,16 +132,29 @@ pub(crate) fn start(
         RearRoad::Independent => (f.sigma * n1, f.sigma * n2, hist),
         RearRoad::Delayed => {
             let len = history_len(delay, lead);
-            let mut q = f.sigma * n1;
-            hist.push_back(q);
-            while hist.len() < len {
-                let (a, _) = rng::normal_pair(state);
-                q = f.next(q, a);
-                hist.push_back(q);
-            }
+            hist.extend(history_from(f, f.sigma * n1, len, state));
             (front_wheel(&hist, lead), delayed_rear(&hist, delay, lead), hist)
         }
     }
+}
+
+/// `len` front-road samples (oldest first) generated forward from the stationary draw `q0`.
+fn history_from(f: &RoadFilter, q0: f64, len: usize, state: &mut u64) -> Vec<f64> {
+    let mut hist = Vec::with_capacity(len);
+    let mut q = q0;
+    hist.push(q);
+    while hist.len() < len {
+        let (a, _) = rng::normal_pair(state);
+        q = f.next(q, a);
+        hist.push(q);
+    }
+    hist
+}
+
+/// The delayed road's initial history of `len` samples, as [`start`] draws it.
+pub(crate) fn rng_start(f: &RoadFilter, len: usize, state: &mut u64) -> Vec<f64> {
+    let (n1, _) = rng::normal_pair(state);
+    history_from(f, f.sigma * n1, len, state)
 }
 
 /// The front wheel's road: `lead` samples behind the newest.

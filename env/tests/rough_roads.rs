@@ -1,0 +1,341 @@
+//! MODEL.md §10 in the batched env: the reference case to its printed digits, the kernel against
+//! the one-car reference (road sources, events, speed profiles, unilateral tyres, bump stops, the
+//! pitch moment) bit for bit, thread-count independence, and the random road in distance.
+
+use halfcar_env::damper::SemiActiveMap;
+use halfcar_env::model::{rk4_step, static_equilibrium, Plant, StrutInput};
+use halfcar_env::params::{ControlMode, RearRoad};
+use halfcar_env::road::Track;
+use halfcar_env::summary::run_constant_action;
+use halfcar_env::{BatchEnv, Config};
+use halfcar_protocol::{StepBuffers, VecEnv};
+
+fn config(toml: &str) -> Config {
+    Config::from_toml_str(toml).unwrap_or_else(|e| panic!("{e}\n{toml}"))
+}
+
+/// MODEL.md §10's reference case: linear damper and tyre, no stops, one 5 cm bump at 10 m/s.
+#[test]
+fn model_md_reference_case_to_the_printed_digits() {
+    let c = config(
+        r#"
+        [vehicle]
+        tyre_contact = "linear"
+        bump_stop_stiffness = 0.0
+        [damper]
+        model = "linear"
+        [control]
+        mode = "passive"
+        [sim]
+        duration = 3.0
+        warmup = 0.0
+        [road]
+        source = "flat"
+        speed = 10.0
+        [[road.events]]
+        kind = "bump"
+        at = 5.0
+        height = 0.05
+        length = 0.5
+        "#,
+    );
+    let mut env = BatchEnv::new(c, 1).unwrap();
+    let m = run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap();
+    // (metric, MODEL.md's value, half a unit of its last printed digit)
+    let want = [
+        ("body_acc_peak", 5.801, 5e-4),
+        ("pitch_acc_peak", 4.653, 5e-4),
+        ("passenger_acc_peak", 2.150, 5e-4),
+        ("front_travel_max", 0.04261, 5e-6),
+        ("rear_travel_max", 0.04034, 5e-6),
+        ("front_tyre_load_min_ratio", -0.989, 5e-4),
+        ("rear_tyre_load_min_ratio", -1.345, 5e-4),
+        ("passenger_vdv", 0.759, 5e-4),
+        ("passenger_mtvv", 0.444, 5e-4),
+        ("tyre_liftoff_fraction", 0.0167, 5e-5),
+    ];
+    let mut report = String::new();
+    for (key, w, tol) in want {
+        let got = m.get(0, key).unwrap();
+        report.push_str(&format!("{key}: {got:.6} vs {w}\n"));
+        assert!((got - w).abs() <= tol, "{key}: {got} vs MODEL.md {w} (±{tol})\n{report}");
+    }
+    assert_eq!(m.get(0, "bump_stop_fraction").unwrap(), 0.0, "no travel beyond 8 cm");
+}
+
+/// The same bump with the default tyre and stops: the tyre never pulls (load ratio ≥ 0, the
+/// wheel flies instead), and a bump high enough reaches the stops.
+#[test]
+fn unilateral_tyres_fly_and_stops_engage() {
+    let base = r#"
+        [control]
+        mode = "passive"
+        [sim]
+        duration = 3.0
+        warmup = 0.0
+        [road]
+        source = "flat"
+        speed = 10.0
+        [[road.events]]
+        kind = "bump"
+        at = 5.0
+        length = 0.5
+        "#;
+    let run = |h: f64| {
+        let mut env = BatchEnv::new(config(&format!("{base}height = {h}\n")), 1).unwrap();
+        run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap()
+    };
+    let m = run(0.05);
+    for key in ["front_tyre_load_min_ratio", "rear_tyre_load_min_ratio"] {
+        assert_eq!(m.get(0, key).unwrap(), 0.0, "{key}: the unilateral tyre unloads to exactly 0");
+    }
+    assert!(m.get(0, "tyre_liftoff_fraction").unwrap() > 0.01);
+    assert_eq!(m.get(0, "bump_stop_fraction").unwrap(), 0.0);
+    let m = run(0.15);
+    assert!(m.get(0, "bump_stop_fraction").unwrap() > 0.0, "a 15 cm bump at 10 m/s hits the stops");
+    assert!(m.get(0, "front_travel_max").unwrap() > 0.08);
+}
+
+/// Rows of one car's reference run: the state after every physics step.
+fn reference(c: &Config, seed: u64, car: u64, steps: usize, act: &dyn Fn(usize, usize) -> [f32; 2]) -> Vec<[f64; 12]> {
+    let episode = (c.sim.episode_steps() * c.sim.substeps as u64 + c.sim.substeps as u64) as usize;
+    let mut road = Track::new(c, episode, seed, car).unwrap();
+    let plant = Plant::from_config(c);
+    let (qf, qr) = road.current();
+    let mut x = static_equilibrium(qf, qr, &plant);
+    let (ce, cc) = c.damper.coefficients();
+    let mh = c.vehicle.body_mass * c.vehicle.cg_height;
+    let semi = SemiActiveMap::new(&c.damper, &c.control);
+    let mut out = vec![];
+    for k in 0..steps {
+        let a = act(k, car as usize);
+        let (af, ar) = ((a[0] as f64).clamp(-1.0, 1.0), (a[1] as f64).clamp(-1.0, 1.0));
+        let fmax = if c.control.mode == ControlMode::Active { c.control.max_force } else { 0.0 };
+        let moment = if c.road.has_profile() { mh * road.course().mean_acceleration(k) } else { 0.0 };
+        let mut inp =
+            StrutInput { u_f: af * fmax, u_r: ar * fmax, c_ext_f: ce, c_comp_f: cc, c_ext_r: ce, c_comp_r: cc, moment };
+        if c.control.mode == ControlMode::SemiActive {
+            let (cf, cr) = (semi.average(af), semi.average(ar));
+            inp.c_ext_f = cf * semi.ext_ratio;
+            inp.c_comp_f = cf * semi.comp_ratio;
+            inp.c_ext_r = cr * semi.ext_ratio;
+            inp.c_comp_r = cr * semi.comp_ratio;
+        }
+        let q0 = road.current();
+        let q1 = road.advance();
+        rk4_step(&mut x, q0, q1, c.sim.dt, &inp, &plant);
+        let mut s = [0.0; 12];
+        s[..10].copy_from_slice(&x);
+        s[10] = q1.0;
+        s[11] = q1.1;
+        out.push(s);
+    }
+    out
+}
+
+fn wiggle(s: usize, k: usize) -> f32 {
+    (((s * 7 + k * 13) % 17) as f32 / 8.0 - 1.0) * 1.2
+}
+
+/// The configs of the bit-for-bit tests: every road source without a file, events, profiles,
+/// both rear modes, tyres that fly and struts that reach their stops.
+pub fn rough_configs() -> Vec<(&'static str, Config)> {
+    let mk = |name, toml: &str| (name, config(toml));
+    vec![
+        mk(
+            "flat + big bump",
+            r#"[road]
+            source = "flat"
+            speed = 10.0
+            [[road.events]]
+            kind = "bump"
+            at = 3.0
+            height = 0.15
+            length = 0.6"#,
+        ),
+        mk(
+            "class D delayed + pothole + kerb",
+            r#"[road]
+            class = "D"
+            rear = "delayed"
+            speed = 15.0
+            [[road.events]]
+            kind = "pothole"
+            at = 4.0
+            depth = 0.08
+            length = 0.4
+            [[road.events]]
+            kind = "step"
+            at = 9.0
+            height = 0.1"#,
+        ),
+        mk(
+            "class E independent, braking",
+            r#"[road]
+            class = "E"
+            speed_profile = [[0.0, 20.0], [0.5, 20.0], [1.5, 4.0]]"#,
+        ),
+        mk(
+            "class C delayed, braking onto a bump",
+            r#"[control]
+            mode = "semi_active"
+            [road]
+            rear = "delayed"
+            speed_profile = [[0.0, 20.0], [0.4, 20.0], [1.6, 5.0]]
+            [[road.events]]
+            kind = "bump"
+            at = 18.0
+            height = 0.1
+            length = 0.5"#,
+        ),
+        mk(
+            "flat from rest onto a kerb",
+            r#"[road]
+            source = "flat"
+            speed_profile = [[0.0, 0.0], [1.0, 12.0]]
+            [[road.events]]
+            kind = "step"
+            at = 2.0
+            height = 0.12"#,
+        ),
+    ]
+}
+
+#[test]
+fn kernel_equals_the_one_car_reference_on_rough_roads() {
+    for (name, mut c) in rough_configs() {
+        c.sim.duration = 2.5;
+        c.sim.warmup = 0.0;
+        let n = 5;
+        let steps = 2000;
+        let mut env = BatchEnv::new(c.clone(), n).unwrap();
+        let od = env.spec().obs_dim;
+        let mut obs = vec![0.0f32; n * od];
+        env.reset(11, &mut obs).unwrap();
+        let act = |s: usize, car: usize| [wiggle(s, 2 * car), wiggle(s, 2 * car + 1)];
+        let refs: Vec<Vec<[f64; 12]>> = (0..n as u64).map(|i| reference(&c, 11, i, steps, &act)).collect();
+        let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+        for s in 0..steps {
+            let a: Vec<f32> = (0..n).flat_map(|car| act(s, car)).collect();
+            env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+                .unwrap();
+            for (i, rows) in refs.iter().enumerate() {
+                assert_eq!(env.state(i), rows[s], "{name}: car {i} step {s}");
+            }
+        }
+    }
+}
+
+#[test]
+fn rough_roads_are_bit_identical_on_one_and_two_threads() {
+    for (name, mut c) in rough_configs() {
+        c.sim.duration = 0.4;
+        c.sim.warmup = 0.1;
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut env = BatchEnv::new(c.clone(), 600).unwrap();
+                let m = run_constant_action(&mut env, 5, [0.3, -0.2]).unwrap();
+                m.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            })
+        };
+        assert_eq!(run(1), run(2), "{name}");
+    }
+}
+
+#[test]
+fn a_deterministic_road_is_the_same_for_every_car_and_seed() {
+    let (_, c) = rough_configs().remove(0);
+    let mut env = BatchEnv::new(c, 3).unwrap();
+    let a = run_constant_action(&mut env, 1, [0.0, 0.0]).unwrap();
+    let b = run_constant_action(&mut env, 2, [0.0, 0.0]).unwrap();
+    assert_eq!(a.values, b.values);
+    let w = a.names.len();
+    assert_eq!(a.values[..w], a.values[w..2 * w]);
+}
+
+#[test]
+fn braking_pitches_the_nose_down() {
+    // flat road, braking at 5 m/s² from 1 s: the pitch moment m_b h a_x < 0 tips the nose down
+    let c = config(
+        r#"[control]
+        mode = "passive"
+        [sim]
+        duration = 2.0
+        warmup = 0.0
+        [road]
+        source = "flat"
+        speed_profile = [[1.0, 20.0], [3.0, 10.0]]"#,
+    );
+    let mut env = BatchEnv::new(c.clone(), 1).unwrap();
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
+    env.reset(0, &mut obs).unwrap();
+    let (mut r, mut te, mut tr) = ([0.0f32], [0u8], [0u8]);
+    let mut theta = vec![];
+    for _ in 0..2000 {
+        env.step(&[0.0, 0.0], StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+            .unwrap();
+        theta.push(env.state(0)[2]);
+    }
+    assert!(theta[..1000].iter().all(|&t| t == 0.0), "at constant speed on a flat road the car stays at rest");
+    // the static pitch under the moment: m_b h a_x over the pitch stiffness k_f a² + k_r b²
+    // (tyres in series make it a little larger)
+    let v = &c.vehicle;
+    let stiff = v.front_spring * v.cg_to_front_axle.powi(2) + v.rear_spring * v.cg_to_rear_axle.powi(2);
+    let quasi = v.body_mass * v.cg_height * -5.0 / stiff;
+    let end = theta[1999];
+    assert!(end < 0.0 && (end / quasi - 1.0).abs() < 0.3, "pitch {end} rad after 1 s of braking, quasi-static {quasi}");
+}
+
+#[test]
+fn random_road_in_distance_has_the_filter_statistics() {
+    // A profile that holds 10 m/s drives the random road through the per-step distance filter
+    // (MODEL.md §10); its stationary variance is that of the road at 10 m/s. 64 cars × 60 s,
+    // sampled every second (lag-1 s correlation exp(−2π·0.11) = 0.5): ~3800 samples, effective
+    // ~2300, so the variance's relative s.e. is ~3 %: 15 % is 5 s.e.
+    let c = config(
+        r#"[sim]
+        duration = 60.0
+        [road]
+        speed_profile = [[0.0, 10.0], [1.0, 10.0]]
+        [control]
+        mode = "passive""#,
+    );
+    let n = 64;
+    let mut env = BatchEnv::new(c.clone(), n).unwrap();
+    let mut obs = vec![0.0f32; n * env.spec().obs_dim];
+    env.reset(3, &mut obs).unwrap();
+    let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+    let (mut sum, mut cnt) = (0.0, 0usize);
+    for k in 1..=59_000 {
+        env.step(
+            &vec![0.0; 2 * n],
+            StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
+        )
+        .unwrap();
+        if k % 1000 == 0 {
+            for i in 0..n {
+                sum += env.state(i)[10].powi(2);
+                cnt += 1;
+            }
+        }
+    }
+    let var = sum / cnt as f64;
+    assert!((var / c.road.variance() - 1.0).abs() < 0.15, "{var} vs {}", c.road.variance());
+}
+
+#[test]
+fn constant_speed_random_road_is_todays() {
+    // No profile: the random road is the time-domain filter of MODEL.md §4, bit for bit the road
+    // of the `Road` reference that predates §10.
+    for rear in [RearRoad::Independent, RearRoad::Delayed] {
+        let mut c = Config::default();
+        c.road.rear = rear;
+        let mut old = halfcar_env::road::Road::new(&c.road, c.sim.dt, c.vehicle.wheelbase(), 4, 2);
+        let mut new = Track::new(&c, 10_001, 4, 2).unwrap();
+        assert_eq!(old.current(), new.current());
+        for _ in 0..3000 {
+            assert_eq!(old.advance(), new.advance());
+        }
+    }
+}

@@ -3,8 +3,10 @@
 //! `sensors` observations, metrics on), plus the delayed-road and `full`-observation variants at
 //! 4096, and road preview at 4096 (issue 9): the delayed road with `sensors` observations (the
 //! baseline of the comparison), the same road generated 0.1 s / 0.5 s ahead, and the `preview`
-//! observation (sensors + 2 × 8 road samples) on it. Run: `cargo bench -p halfcar-env --bench step`
-//! (`-- preview` for the preview rows alone).
+//! observation (sensors + 2 × 8 road samples) on it. The `roads` group (issue 22) runs N = 4096
+//! on each road of MODEL.md §10 against the default random road in the same run: the measured
+//! Belgian block (OpenCRG), a CSV profile, a flat road with events, and speed profiles.
+//! Run: `cargo bench -p halfcar-env --bench step` (`-- preview` or `-- roads` for one group).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use halfcar_env::{BatchEnv, Config};
@@ -81,5 +83,37 @@ fn bench_preview(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_step, bench_preview);
+fn bench_roads(c: &mut Criterion) {
+    let mut g = c.benchmark_group("roads");
+    g.warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
+    let n = 4096;
+    g.throughput(Throughput::Elements(n as u64));
+    // a CSV profile of 2001 points (a 10 m-wavelength swell with 2 cm ripples), written for the run
+    let dir = std::env::temp_dir().join(format!("halfcar-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("profile.csv");
+    let mut text = String::from("x,z\n");
+    for i in 0..=2000 {
+        let x = i as f64 * 0.1;
+        text.push_str(&format!("{x},{}\n", 0.03 * (x * 0.628).sin() + 0.02 * (x * 9.1).sin()));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let crg = halfcar_env::testdata::road_file("belgian_block.crg");
+    let rows: [(&str, String); 6] = [
+        ("iso8608", String::new()),
+        ("crg_belgian_block", format!("[road]\nsource = \"crg\"\nfile = {:?}\nborder = \"repeat\"\nspeed = 10.0\n", crg.display().to_string())),
+        ("csv_profile", format!("[road]\nsource = \"profile\"\nfile = {:?}\nborder = \"repeat\"\n", csv.display().to_string())),
+        ("flat_bump", "[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"bump\"\nat = 50.0\nheight = 0.05\nlength = 0.5\n".into()),
+        ("speed_profile", "[road]\nspeed_profile = [[0.0, 20.0], [2.0, 20.0], [6.0, 5.0]]\n".into()),
+        ("speed_profile_delayed", "[road]\nrear = \"delayed\"\nspeed_profile = [[0.0, 20.0], [2.0, 20.0], [6.0, 5.0]]\n".into()),
+    ];
+    for (label, toml) in rows {
+        let (mut env, mut b) = setup(Config::from_toml_str(&toml).unwrap(), n);
+        g.bench_with_input(BenchmarkId::new(label, n), &n, |bench, _| bench.iter(|| step(&mut env, &mut b)));
+    }
+    g.finish();
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+criterion_group!(benches, bench_step, bench_preview, bench_roads);
 criterion_main!(benches);

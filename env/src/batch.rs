@@ -280,8 +280,9 @@ fn advance_road(
     pos: usize,
     s: usize,
     lanes: usize,
-    idx: &[usize; LANES],
 ) -> (L, L) {
+    // lane l's row in the course's tables: its physics steps since the episode started
+    let row = |t: &Tile, l: usize| (t.steps[l] as usize).min(k.last - 1);
     let mut qf1 = Z;
     let mut qr1 = Z;
     if k.random {
@@ -296,7 +297,7 @@ fn advance_road(
             let mut horizon = Z;
             if k.profile {
                 for l in 0..lanes {
-                    let (phi, inn) = c.ar[idx[l]];
+                    let (phi, inn) = c.ar[row(t, l)];
                     horizon[l] = phi.mul_add(t.hist[prev][l], inn * n1[l]);
                 }
             } else {
@@ -311,7 +312,7 @@ fn advance_road(
             if k.profile {
                 // each lane's rear wheel where the course puts it after this step
                 for l in 0..lanes {
-                    let (lag, frac) = c.lag[idx[l] + 1];
+                    let (lag, frac) = c.lag[row(t, l) + 1];
                     let a = t.hist[(front + hl - lag) % hl][l];
                     let b = t.hist[(front + 2 * hl - lag - 1) % hl][l];
                     qr1[l] = (1.0 - frac) * a + frac * b;
@@ -326,7 +327,7 @@ fn advance_road(
             }
         } else if k.profile {
             for l in 0..lanes {
-                let (phi, inn) = c.ar[idx[l]];
+                let (phi, inn) = c.ar[row(t, l)];
                 qf1[l] = phi.mul_add(t.qf[l], inn * n1[l]);
                 qr1[l] = phi.mul_add(t.qr[l], inn * n2[l]);
             }
@@ -339,8 +340,9 @@ fn advance_road(
     }
     if k.det {
         for l in 0..lanes {
-            qf1[l] += c.det_f[idx[l] + 1];
-            qr1[l] += c.det_r[idx[l] + 1];
+            let i = row(t, l) + 1;
+            qf1[l] += c.det_f[i];
+            qr1[l] += c.det_r[i];
         }
     }
     (qf1, qr1)
@@ -355,20 +357,14 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize,
     let h2 = 0.5 * h;
     let h6 = h / 6.0;
     for s in 0..k.substeps {
-        // each lane's row in the course's tables: its physics steps since the episode started
-        let mut idx = [0usize; LANES];
+        // the pitch moment of each lane's row of the course (0 at constant speed)
         let mut mom = Z;
-        if k.det || k.profile {
-            for l in 0..lanes {
-                idx[l] = (t.steps[l] as usize).min(k.last - 1);
-            }
-        }
         if k.profile {
             for l in 0..lanes {
-                mom[l] = c.moment[idx[l]];
+                mom[l] = c.moment[(t.steps[l] as usize).min(k.last - 1)];
             }
         }
-        let (qf1, qr1) = advance_road(t, k, c, pos, s, lanes, &idx);
+        let (qf1, qr1) = advance_road(t, k, c, pos, s, lanes);
         for l in 0..lanes {
             let inp = StrutInput {
                 u_f: u.u_f[l],

@@ -21,3 +21,15 @@ pub fn oracle_f64(path: &[&str]) -> f64 {
     }
     v.as_f64().unwrap_or_else(|| panic!("oracle has no number at {path:?}"))
 }
+
+/// A road file of ASAM's OpenCRG examples (`belgian_block.crg`, `handmade_straight.crg`):
+/// `../shared/roads/` beside the checkout when present, else the copy in `testdata/roads/`
+/// (Apache-2.0, see its NOTICE).
+pub fn road_file(name: &str) -> std::path::PathBuf {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let shared = std::path::PathBuf::from(format!("{root}/../shared/roads/{name}"));
+    if shared.exists() {
+        return shared;
+    }
+    std::path::PathBuf::from(format!("{root}/testdata/roads/{name}"))
+}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy as _copy
+import os
 import weakref
 from typing import Any, SupportsFloat
 
@@ -49,6 +50,12 @@ def build_config(
         control = dict(cfg.get("control") or {})
         control["mode"] = control_mode
         cfg["control"] = control
+    road = cfg.get("road")
+    if isinstance(road, dict) and isinstance(road.get("file"), (str, os.PathLike)):
+        # the server may run in another working directory: a road file is this process's path
+        road = dict(road)
+        road["file"] = os.path.abspath(os.fspath(road["file"]))
+        cfg["road"] = road
     return cfg or None
 
 

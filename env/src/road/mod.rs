@@ -3,6 +3,10 @@
 //! `q̇ = −2π f0 q + 2π n0 √(G_q V) w`, w of two-sided spectral density 1/2; sampled every Δt:
 //! `q_{k+1} = φ q_k + σ √(1−φ²) ξ_k`, `φ = exp(−2π f0 Δt)`, `σ² = π G_q n0² V / (2 f0)`.
 
+pub mod crg;
+pub mod file_error;
+pub mod profile;
+
 use crate::params::{RearRoad, RoadParams};
 use crate::rng;
 

@@ -21,6 +21,8 @@ use std::time::Duration;
 
 #[path = "halfcar-env/bench_ipc.rs"]
 mod bench_ipc;
+#[path = "halfcar-env/crg_eval.rs"]
+mod crg_eval;
 #[path = "halfcar-env/soak.rs"]
 mod soak;
 
@@ -122,6 +124,9 @@ enum Cmd {
     /// Soak and load: concurrent sessions stepping through one server while others open and close
     /// in a loop; prints throughput, p99 latency and the server's memory (spawns its own server).
     Soak(soak::SoakArgs),
+    /// Evaluate an OpenCRG file at the `u v` lines of stdin (for the tests against the C library).
+    #[command(hide = true)]
+    CrgEval(crg_eval::CrgEvalArgs),
     /// Print the effective config (defaults, then the file, then each --set) as one JSON object,
     /// after validation: what a session opened with these arguments runs (the Python client's
     /// Ray driver reads it).
@@ -264,6 +269,7 @@ fn run() -> Result<()> {
         }
         Cmd::BenchIpc(args) => bench_ipc::run(args)?,
         Cmd::Soak(args) => soak::run(args)?,
+        Cmd::CrgEval(args) => crg_eval::run(args)?,
     }
     Ok(())
 }

@@ -824,7 +824,8 @@ impl Crg {
             }
             None => None,
         };
-        let slope = slope_col.map(|c| column(c, "slope", false)).transpose()?;
+        // the integration never uses the first slope (writers put NaN there)
+        let slope = slope_col.map(|c| column(c, "slope", true)).transpose()?;
         let bank = match bank_col {
             Some(c) => Bank::Channel(column(c, "banking", false)?),
             None if has_bank => Bank::Constant(start_b),

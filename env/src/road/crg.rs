@@ -504,6 +504,20 @@ impl Ctx<'_> {
     }
 }
 
+/// A number in a message: plain when of moderate size, else in exponent notation (`1e-300`).
+struct N(f64);
+
+impl std::fmt::Display for N {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || (1e-4..1e15).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
 /// Where a value was read: for error messages.
 #[derive(Clone, Copy)]
 enum At {
@@ -559,9 +573,20 @@ impl Crg {
             |k: &str| get(k).ok_or_else(|| cx.content(format!("no {k} in $ROAD_CRG"), format!("a line `{k} = VALUE`")));
         let (u_inc, inc_ln) = required("reference_line_increment")?;
         if u_inc <= 0.0 {
-            return Err(cx.line(inc_ln, format!("reference_line_increment = {u_inc}"), "an increment > 0 m"));
+            return Err(cx.line(inc_ln, format!("reference_line_increment = {}", N(u_inc)), "an increment > 0 m"));
         }
         let u_first = get("reference_line_start_u").map_or(0.0, |v| v.0);
+        if u_first + u_inc <= u_first {
+            return Err(cx.line(
+                inc_ln,
+                format!(
+                    "reference_line_increment = {} vanishes next to reference_line_start_u = {}",
+                    N(u_inc),
+                    N(u_first)
+                ),
+                "an increment that moves u",
+            ));
+        }
         for (s, e) in
             [("reference_line_start_s", "reference_line_end_s"), ("reference_line_start_b", "reference_line_end_b")]
         {
@@ -609,13 +634,30 @@ impl Crg {
             let (last, last_ln) = required("long_section_v_left")?;
             let (inc, ln) = required("long_section_v_increment")?;
             if inc <= 0.0 {
-                return Err(cx.line(ln, format!("long_section_v_increment = {inc}"), "an increment > 0 m"));
+                return Err(cx.line(ln, format!("long_section_v_increment = {}", N(inc)), "an increment > 0 m"));
+            }
+            if first + inc <= first {
+                return Err(cx.line(
+                    ln,
+                    format!(
+                        "long_section_v_increment = {} vanishes next to long_section_v_right = {}",
+                        N(inc),
+                        N(first)
+                    ),
+                    "an increment that moves v",
+                ));
             }
             let end = first + (nv - 1) as f64 * inc;
             if (end - last).abs() > 1e-6 * (1.0 + last.abs()) {
                 return Err(cx.line(
                     last_ln,
-                    format!("long_section_v_left = {last}, but {nv} long sections from {first} by {inc} end at {end}"),
+                    format!(
+                        "long_section_v_left = {}, but {nv} long sections from {} by {} end at {}",
+                        N(last),
+                        N(first),
+                        N(inc),
+                        N(end)
+                    ),
                     "long_section_v_right + (long sections - 1) · long_section_v_increment",
                 ));
             }
@@ -629,7 +671,7 @@ impl Crg {
                 if d < 1e-6 {
                     return Err(cx.line(
                         zs[i].3,
-                        format!("long section at v = {} is {d} m from its neighbour", w[1]),
+                        format!("long section at v = {} is {} m from its neighbour", N(w[1]), N(d)),
                         "positions at least 1e-6 m apart",
                     ));
                 }
@@ -640,7 +682,7 @@ impl Crg {
                 match get(k) {
                     Some((x, ln)) if (x - want).abs() > 1e-6 * (1.0 + want.abs()) => Err(cx.line(
                         ln,
-                        format!("{k} = {x}, but the long sections end at {want}"),
+                        format!("{k} = {}, but the long sections end at {}", N(x), N(want)),
                         "the outermost long section position",
                     )),
                     Some((x, _)) => Ok(Some(x)),
@@ -727,9 +769,10 @@ impl Crg {
                     return Err(cx.line(
                         ln,
                         format!(
-                            "reference_line_end_u = {end_u}, but the data holds {} cross sections (u to {})",
+                            "reference_line_end_u = {}, but the data holds {} cross sections (u to {})",
+                            N(end_u),
                             rows.len(),
-                            u_first + u_inc * (rows.len() as f64 - 1.0)
+                            N(u_first + u_inc * (rows.len() as f64 - 1.0))
                         ),
                         "reference_line_start_u + (cross sections - 1) · reference_line_increment",
                     ));
@@ -740,17 +783,17 @@ impl Crg {
             let w = format.width();
             let rec = w * nch;
             let q = (end_u - u_first) / u_inc;
-            if !(q >= 1.0) || !q.is_finite() {
+            if q.is_nan() || q < 1.0 || !q.is_finite() {
                 return Err(cx.line(
                     ln,
-                    format!("reference_line_end_u = {end_u} with start {u_first} and increment {u_inc}"),
+                    format!("reference_line_end_u = {} with start {} and increment {}", N(end_u), N(u_first), N(u_inc)),
                     "an end at least one increment after the start",
                 ));
             }
             if (q - q.round()).abs() > 1e-3 {
                 return Err(cx.line(
                     ln,
-                    format!("(reference_line_end_u - start_u)/increment = {q}"),
+                    format!("(reference_line_end_u - start_u)/increment = {}", N(q)),
                     "a whole number of increments",
                 ));
             }
@@ -795,7 +838,7 @@ impl Crg {
         }
         let u_last = u_first + u_inc * (nu - 1) as f64;
         if !u_last.is_finite() {
-            return Err(cx.content(format!("u range {u_first} + {u_inc} · {}", nu - 1), "a finite road"));
+            return Err(cx.content(format!("u range {} + {} · {}", N(u_first), N(u_inc), nu - 1), "a finite road"));
         }
         let w = format.width();
         let err_at = |r: usize, c: usize, what: String, expected: &str| match row_at[r] {
@@ -1306,6 +1349,8 @@ mod tests {
             ("reference_line_increment = 1", "reference_line_increment = nan", "t.crg: line 5: reference_line_increment = \"nan\", expected a finite number"),
             ("reference_line_increment = 1", "reference_line_increment = -inf", "t.crg: line 5: reference_line_increment = \"-inf\", expected a finite number"),
             ("reference_line_increment = 1\n", "", "t.crg: no reference_line_increment in $ROAD_CRG, expected a line `reference_line_increment = VALUE`"),
+            ("reference_line_increment = 1", "reference_line_start_u = 1\nreference_line_increment = 1e-300", "t.crg: line 6: reference_line_increment = 1e-300 vanishes next to reference_line_start_u = 1, expected an increment that moves u"),
+            ("long_section_v_increment = 2", "long_section_v_increment = 1e-20", "t.crg: line 9: long_section_v_increment = 1e-20 vanishes next to long_section_v_right = -1, expected an increment that moves v"),
             ("long_section_v_increment = 2", "long_section_v_increment = -2", "t.crg: line 9: long_section_v_increment = -2, expected an increment > 0 m"),
             ("long_section_v_left = 1", "long_section_v_left = 3", "t.crg: line 8: long_section_v_left = 3, but 2 long sections from -1 by 2 end at 1, expected long_section_v_right + (long sections - 1) · long_section_v_increment"),
             ("reference_line_increment", "reference_line_incr", "t.crg: line 5: unknown key \"reference_line_incr\" in $ROAD_CRG, expected a key of OpenCRG 1.2"),

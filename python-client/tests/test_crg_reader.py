@@ -45,7 +45,12 @@ def _binary() -> str:
 def ours(path: Path, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     text = "".join(f"{float(a)!r} {float(b)!r}\n" for a, b in zip(u, v))
     out = subprocess.run(
-        [_binary(), "crg-eval", "--file", str(path)], input=text, capture_output=True, text=True, timeout=120
+        [_binary(), "crg-eval", "--file", str(path)],
+        input=text,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert out.returncode == 0, out.stderr
     z = np.array([float(x) for x in out.stdout.split()])
@@ -73,7 +78,7 @@ def points(path: Path) -> tuple[np.ndarray, np.ndarray]:
         du, dv = dataset.increments()
     dv = dv or (v1 - v0) / 10
     rng = np.random.default_rng(20261217)
-    n = int(round((u1 - u0) / du))
+    n = round((u1 - u0) / du)
     us = np.concatenate([u0 + du * np.arange(n + 1), rng.uniform(u0, u1, 3000), [u0, u1, u1 - 1e-12]])
     us = np.clip(us, u0, u1)
     vs = [v0 - 0.5, v0 - 1e-9, v0, v0 + 1e-9, v0 + 0.3 * dv, 0.0, 0.5 * (v0 + v1) + 0.37 * dv, v1 - 1e-9, v1]
@@ -177,6 +182,8 @@ def test_refused_file_names_the_feature(tmp_path: Path) -> None:
     src = (ROADS / "handmade_straight.crg").read_bytes()
     path = tmp_path / "mods.crg"
     path.write_bytes(src.replace(b"$ROAD_CRG ", b"$ROAD_CRG_MODS\nscale_z_grid = 2\n$\n$ROAD_CRG ", 1))
-    out = subprocess.run([_binary(), "crg-eval", "--file", str(path)], input="", capture_output=True, text=True)
+    out = subprocess.run(
+        [_binary(), "crg-eval", "--file", str(path)], input="", capture_output=True, text=True, check=False
+    )
     assert out.returncode != 0
     assert "mods.crg: unsupported OpenCRG feature $ROAD_CRG_MODS" in out.stderr, out.stderr

@@ -1421,6 +1421,63 @@ mod tests {
     }
 
     #[test]
+    fn more_header_errors_name_the_line() {
+        let b = good("KDBI");
+        let cases: &[(&str, &str, &str)] = &[
+            ("D:long section 2,m", "D:long section 2,m\nD:reference line phi,rad\nD:reference line phi,rad", "t.crg: line 16: a second Phi channel, expected each reference line channel once"),
+            ("D:long section 2,m", "D:long section at v = 1,m", "t.crg: line 14: long sections given both by number and by position, expected all `long section N` or all `long section at v = X`"),
+            ("D:long section 2,m", "D:long section at v,m", "t.crg: line 14: \"long section at v\", expected `long section at v = POSITION`"),
+            ("D:long section 2,m", "D:long section two,m", "t.crg: line 14: long section \"two\", expected `long section N` (N = 1, 2, ...) or `long section at v = POSITION`"),
+            ("D:long section 2,m", "D:curvature,1/m", "t.crg: unsupported OpenCRG feature D:curvature (unknown channel at line 14)"),
+            ("D:long section 2,m", "D:long section 2,m\nX:something", "t.crg: line 15: \"X:something\" in $KD_DEFINITION, expected `#:FORMAT`, `U:...`, `D:...` or a comment"),
+            ("reference_line_end_u = 1", "reference_line_end_u 1", "t.crg: line 6: \"reference_line_end_u 1\" in $ROAD_CRG, expected `key = value` or a comment line starting with `*`"),
+            ("reference_line_end_u = 1", "reference_line_end_u = 1\nreference_line_offset_z = 0.5", "t.crg: unsupported OpenCRG feature reference_line_offset_z (line 7: a non-zero offset, which the OpenCRG library does not apply)"),
+            ("reference_line_end_u = 1", "reference_line_end_u = 1\nreference_line_start_b = 0.1\nreference_line_end_b = 0.2", "t.crg: unsupported OpenCRG feature reference_line_end_b (line 8: reference_line_end_b = 0.2 differs from reference_line_start_b = 0.1 without a channel; the OpenCRG library uses reference_line_start_b throughout, give a channel instead)"),
+            ("$ROAD_CRG\n", "$ROAD_CRG_OPTS\nfoo = 1\n$\n$ROAD_CRG\n", "t.crg: unsupported OpenCRG feature $ROAD_CRG_OPTS foo (line 5: unknown option)"),
+            ("$ROAD_CRG\n", "$ROAD_CRG_OPTS\nborder_offset_v = 0.1\n$\n$ROAD_CRG\n", "t.crg: unsupported OpenCRG feature $ROAD_CRG_OPTS border_offset_v (line 5: a border offset other than 0)"),
+            ("$CT\nsynthetic test file\n$\n", "$CT\nno end\n", "t.crg: line 3: $ROAD_CRG inside $CT (OpenCRG would skip it), expected a line `$` closing $CT first"),
+            ("reference_line_end_u = 1", "reference_line_end_u = -1", "t.crg: line 6: reference_line_end_u = -1 with start 0 and increment 1, expected an end at least one increment after the start"),
+        ];
+        for (from, to, want) in cases {
+            assert_eq!(msg(Crg::parse(&replace(&b, from, to), "t.crg")), *want, "{from} -> {to}");
+        }
+        // positioned long sections
+        let road = "reference_line_increment = 1\nreference_line_end_u = 1\n";
+        let rows = [vec![0.0, 1.0], vec![2.0, 3.0]];
+        let close = synth("KDBI", road, &["long section at v = 0,m", "long section at v = 1e-7,m"], &rows);
+        assert_eq!(
+            msg(Crg::parse(&close, "t.crg")),
+            "t.crg: line 11: long section at v = 1e-7 is 1e-7 m from its neighbour, expected positions at least 1e-6 m apart"
+        );
+        let cols = ["long section at v = 0,m", "long section at v = 1,m"];
+        let left = synth("KDBI", &format!("{road}long_section_v_left = 2\n"), &cols, &rows);
+        assert_eq!(
+            msg(Crg::parse(&left, "t.crg")),
+            "t.crg: line 7: long_section_v_left = 2, but the long sections end at 1, expected the outermost long section position"
+        );
+        let bank = synth("KDBI", &format!("{road}reference_line_start_b = 0.1\n"), &cols, &rows);
+        assert_eq!(
+            msg(Crg::parse(&bank, "t.crg")),
+            "t.crg: banking with positioned long sections but no long_section_v_right/left, expected both keys (OpenCRG clips v for banking at them, at 0 when missing)"
+        );
+    }
+
+    #[test]
+    fn slope_nan_only_in_the_first_record() {
+        // writers put NaN in the first slope, which the integration never uses
+        let cols = ["reference line slope,m/m", "long section 1,m", "long section 2,m"];
+        let b = synth("KRBI", good_road(), &cols, &[vec![f64::NAN, 0.0, 1.0], vec![0.5, 2.0, 3.0]]);
+        let c = Crg::parse(&b, "s.crg").unwrap();
+        assert_eq!(c.z(1.0, -1.0), 2.5);
+        let b = synth("KRBI", good_road(), &cols, &[vec![0.0, 0.0, 1.0], vec![f64::NAN, 2.0, 3.0]]);
+        let start = b.windows(4).position(|w| w == b"$$$$").unwrap() + 81;
+        assert_eq!(
+            msg(Crg::parse(&b, "s.crg")),
+            format!("s.crg: byte {}: slope NaN (cross section 2, channel 1), expected a finite value", start + 12)
+        );
+    }
+
+    #[test]
     fn harmless_options_are_accepted() {
         let b = replace(
             &good("KRBI"),

@@ -187,3 +187,20 @@ def test_refused_file_names_the_feature(tmp_path: Path) -> None:
     )
     assert out.returncode != 0
     assert "mods.crg: unsupported OpenCRG feature $ROAD_CRG_MODS" in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("name", ["belgian_block.crg", "handmade_straight.crg"])
+def test_default_modifiers_only_move_the_road_to_z_0_at_the_start(name: str, tmp_path: Path) -> None:
+    """What the reader leaves out: pycrg's default ``open`` applies OpenCRG's default modifiers,
+    which (besides the NaN fill the reader does) shift every elevation so that the reference line
+    starts at z = 0. The difference is that one constant, z(u_start, 0)."""
+    files = [ROADS / name, *synthetic(tmp_path)[:1]]
+    for path in files:
+        u, v = points(path)
+        a = ours(path, u, v)
+        with pycrg.RoadSurface.open(str(path)) as road:
+            b = np.asarray(road.uv_to_z_many(u, v), dtype=float)
+        with pycrg.DataSet.open(str(path), apply_modifiers=False) as dataset:
+            u0 = dataset.u_range()[0]
+        shift = ours(path, np.array([u0]), np.array([0.0]))[0]
+        assert np.max(np.abs(a - b - shift)) <= TOL, path.name

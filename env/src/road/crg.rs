@@ -39,7 +39,9 @@
 //! Not applied: the repositioning part of OpenCRG's *default modifiers* (the tools move the
 //! start of the reference line to x = y = z = 0). `z` is the elevation the file stores,
 //! `reference_line_start_z` included; `pycrg.RoadSurface.open(path)` with its default
-//! `apply_modifiers=True` differs from it by one constant per file.
+//! `apply_modifiers=True` differs from it by one constant per file, `z(u_start, 0)` (2.1316 m
+//! for the Belgian block: the minimum, maximum and standard deviation in `shared/roads/NOTICE`
+//! are of the shifted road). Subtract `z(u_start(), 0.0)` for the tools' convention.
 //!
 //! Refused with [`RoadFileError::Unsupported`] rather than read differently: `$ROAD_CRG_MODS`
 //! (modifiers), `$ROAD_CRG_OPTS` entries that change elevations (smoothing, border modes or

@@ -5,7 +5,8 @@
 //!
 //! ```text
 //! road.csv: line 7: x = 3 is not greater than the x = 3.5 of line 6, expected x strictly increasing
-//! belgian_block.crg: byte 9880: binary payload of 1369000 bytes, expected 1369368 to 1369440 bytes ...
+//! bb.crg: byte 9880: a binary payload of 1369000 bytes, expected 1369368 bytes (1001 records ...
+//! bb.crg: line 44: reference_line_increment = 0, expected an increment > 0 m
 //! road.crg: unsupported OpenCRG feature $ROAD_CRG_MODS (modifiers, line 12) ...
 //! ```
 
@@ -16,13 +17,13 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum RoadFileError {
     /// The file could not be read from disk (missing, a directory, no permission).
-    #[error("{file}: cannot read the file: {source}")]
+    #[error("{file}: cannot read the file: {reason}")]
     Io {
         /// The file.
         file: String,
-        /// What the operating system said.
-        #[source]
-        source: std::io::Error,
+        /// What the operating system said (in the message, not a `source()`, so that error
+        /// chains print it once).
+        reason: std::io::Error,
     },
     /// Something wrong at a line of a text file (a CSV profile, the text header of an OpenCRG
     /// file or the data of a text OpenCRG file). Lines count from 1.
@@ -90,5 +91,5 @@ impl RoadFileError {
 
 /// Read a whole file, naming it in the error.
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, RoadFileError> {
-    std::fs::read(path).map_err(|source| RoadFileError::Io { file: path.display().to_string(), source })
+    std::fs::read(path).map_err(|reason| RoadFileError::Io { file: path.display().to_string(), reason })
 }

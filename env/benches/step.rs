@@ -101,11 +101,27 @@ fn bench_roads(c: &mut Criterion) {
     let crg = halfcar_env::testdata::road_file("belgian_block.crg");
     let rows: [(&str, String); 6] = [
         ("iso8608", String::new()),
-        ("crg_belgian_block", format!("[road]\nsource = \"crg\"\nfile = {:?}\nborder = \"repeat\"\nspeed = 10.0\n", crg.display().to_string())),
-        ("csv_profile", format!("[road]\nsource = \"profile\"\nfile = {:?}\nborder = \"repeat\"\n", csv.display().to_string())),
-        ("flat_bump", "[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"bump\"\nat = 50.0\nheight = 0.05\nlength = 0.5\n".into()),
+        (
+            "crg_belgian_block",
+            format!(
+                "[road]\nsource = \"crg\"\nfile = {:?}\nborder = \"repeat\"\nspeed = 10.0\n",
+                crg.display().to_string()
+            ),
+        ),
+        (
+            "csv_profile",
+            format!("[road]\nsource = \"profile\"\nfile = {:?}\nborder = \"repeat\"\n", csv.display().to_string()),
+        ),
+        (
+            "flat_bump",
+            "[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"bump\"\nat = 50.0\nheight = 0.05\nlength = 0.5\n"
+                .into(),
+        ),
         ("speed_profile", "[road]\nspeed_profile = [[0.0, 20.0], [2.0, 20.0], [6.0, 5.0]]\n".into()),
-        ("speed_profile_delayed", "[road]\nrear = \"delayed\"\nspeed_profile = [[0.0, 20.0], [2.0, 20.0], [6.0, 5.0]]\n".into()),
+        (
+            "speed_profile_delayed",
+            "[road]\nrear = \"delayed\"\nspeed_profile = [[0.0, 20.0], [2.0, 20.0], [6.0, 5.0]]\n".into(),
+        ),
     ];
     for (label, toml) in rows {
         let (mut env, mut b) = setup(Config::from_toml_str(&toml).unwrap(), n);

@@ -35,7 +35,8 @@
 //!
 //! ## Episode end
 //! Truncated after `sim.duration`; terminated when a state is non-finite or a displacement exceeds
-//! 0.5 m. Autoreset `NEXT_STEP` (see `halfcar_protocol::vecenv`).
+//! 0.5 m from where the car would rest on the road under it (the wheels from the road under them,
+//! body and seat from the road's height at the CG). Autoreset `NEXT_STEP` (see `halfcar_protocol::vecenv`).
 //!
 //! ## Arguments
 //! A [`Config`], the number of cars, and the seed given to `reset`.
@@ -273,14 +274,7 @@ unsafe fn advance_tile_avx2_fma(
 /// random part (exact AR(1) step in time, or in each step's distance under a speed profile; the
 /// delayed rear road reads the front history) plus the course's deterministic part.
 #[inline(always)]
-fn advance_road(
-    t: &mut Tile,
-    k: &Kernel,
-    c: &Course,
-    pos: usize,
-    s: usize,
-    lanes: usize,
-) -> (L, L) {
+fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lanes: usize) -> (L, L) {
     // lane l's row in the course's tables: its physics steps since the episode started
     let row = |t: &Tile, l: usize| (t.steps[l] as usize).min(k.last - 1);
     let mut qf1 = Z;
@@ -1033,15 +1027,20 @@ impl BatchEnv {
             let mut cost = Z;
             advance_tile(t, u, k, &d.course, pos, lanes, &mut cost);
             let end_pos = (pos + k.substeps) % k.hist_len;
-            // flags, branch-free over the tile: a non-finite state or a displacement beyond the limit
+            // flags, branch-free over the tile: a non-finite state or a displacement beyond the
+            // limit, measured from where the car would rest on the road under it (a measured road
+            // or a kerb may lift the whole car; on the random road this is within millimetres of
+            // the displacement itself)
             let mut term = [false; LANES];
             let mut trunc = [false; LANES];
+            let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
             for l in 0..lanes {
                 let x = &t.x;
-                let within = (x[0][l].abs() <= DIVERGENCE_LIMIT)
-                    & (x[1][l].abs() <= DIVERGENCE_LIMIT)
-                    & (x[3][l].abs() <= DIVERGENCE_LIMIT)
-                    & (x[4][l].abs() <= DIVERGENCE_LIMIT);
+                let rest = wb * t.qf[l] + wa * t.qr[l];
+                let within = ((x[0][l] - rest).abs() <= DIVERGENCE_LIMIT)
+                    & ((x[1][l] - rest).abs() <= DIVERGENCE_LIMIT)
+                    & ((x[3][l] - t.qf[l]).abs() <= DIVERGENCE_LIMIT)
+                    & ((x[4][l] - t.qr[l]).abs() <= DIVERGENCE_LIMIT);
                 let finite = x[2][l].is_finite()
                     & x[5][l].is_finite()
                     & x[6][l].is_finite()

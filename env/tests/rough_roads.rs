@@ -133,6 +133,22 @@ fn reference(c: &Config, seed: u64, car: u64, steps: usize, act: &dyn Fn(usize, 
     out
 }
 
+/// A CSV road written once per test process: 0..15 m, a swell and ripples.
+fn csv_road() -> std::path::PathBuf {
+    static PATH: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    PATH.get_or_init(|| {
+        let p = std::env::temp_dir().join(format!("halfcar-rough-roads-{}.csv", std::process::id()));
+        let mut text = String::from("x,z\n");
+        for i in 0..=300 {
+            let x = i as f64 * 0.05;
+            text.push_str(&format!("{x},{}\n", 0.02 * (x * 0.9).sin() + 0.005 * (x * 17.0).sin()));
+        }
+        std::fs::write(&p, text).unwrap();
+        p
+    })
+    .clone()
+}
+
 fn wiggle(s: usize, k: usize) -> f32 {
     (((s * 7 + k * 13) % 17) as f32 / 8.0 - 1.0) * 1.2
 }
@@ -187,6 +203,21 @@ pub fn rough_configs() -> Vec<(&'static str, Config)> {
             at = 18.0
             height = 0.1
             length = 0.5"#,
+        ),
+        mk(
+            "Belgian block (OpenCRG), repeated, off the centre line",
+            &format!(
+                "[road]\nsource = \"crg\"\nfile = {:?}\ncrg_v = 0.4\nborder = \"repeat\"\nspeed = 8.0\n",
+                halfcar_env::testdata::road_file("belgian_block.crg").display().to_string()
+            ),
+        ),
+        mk(
+            "CSV profile with a bump, zero past its ends",
+            &format!(
+                "[road]\nsource = \"profile\"\nfile = {:?}\nborder = \"zero\"\nstart = -1.0\nspeed = 12.0\n\
+                 [[road.events]]\nkind = \"bump\"\nat = 6.0\nheight = 0.04\nlength = 0.3\n",
+                csv_road().display().to_string()
+            ),
         ),
         mk(
             "flat from rest onto a kerb",
@@ -338,4 +369,96 @@ fn constant_speed_random_road_is_todays() {
             assert_eq!(old.advance(), new.advance());
         }
     }
+}
+
+fn env_err(toml: &str) -> String {
+    match Config::from_toml_str(toml) {
+        Err(e) => e.to_string(),
+        Ok(c) => BatchEnv::new(c, 2).err().map(|e| e.to_string()).unwrap_or_else(|| panic!("accepted:\n{toml}")),
+    }
+}
+
+#[test]
+fn bad_roads_are_clear_errors() {
+    let crg = halfcar_env::testdata::road_file("belgian_block.crg").display().to_string();
+    let cases: Vec<(String, Vec<&str>)> = vec![
+        ("[road]\nsource = \"crg\"\nfile = \"/nonexistent/x.crg\"".into(), vec!["road.file", "/nonexistent/x.crg"]),
+        ("[road]\nsource = \"crg\"".into(), vec!["road.file", "OpenCRG"]),
+        ("[road]\nfile = \"a.csv\"".into(), vec!["road.file", "only with road.source"]),
+        (
+            format!("[road]\nsource = \"crg\"\nfile = {crg:?}\nborder = \"error\"\nspeed = 10.0"),
+            vec!["road.border", "belgian_block.crg", "730", "x in [-2.800, 100.010]"],
+        ),
+        (
+            format!("[road]\nsource = \"crg\"\nfile = {crg:?}\nrear = \"independent\""),
+            vec!["road.rear", "L metres later"],
+        ),
+        (
+            format!("observation = \"preview\"\n[road]\nsource = \"crg\"\nfile = {crg:?}"),
+            vec!["road.source", "preview"],
+        ),
+        ("[road]\nspeed_profile = [[0.0, 10.0], [1.0, -1.0]]".into(), vec!["road.speed_profile[1][1]", ">= 0"]),
+        ("[road]\nspeed_profile = [[0.0, 10.0], [0.0, 5.0]]".into(), vec!["road.speed_profile[1][0]", "increasing"]),
+        ("[road]\nspeed_profile = [[0.0, 0.0]]".into(), vec!["road.speed_profile", "speed > 0"]),
+        (
+            "[sim]\nduration = 20.0\n[road]\nrear = \"delayed\"\nspeed_profile = [[0.0, 10.0], [1.0, 0.01]]".into(),
+            vec!["road.speed_profile", "behind"],
+        ),
+        (
+            "[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"bump\"\nat = 1.0\nheight = 0.1\nlength = -1.0".into(),
+            vec!["road.events[0].length", "> 0"],
+        ),
+        (
+            "[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"pothole\"\nat = 1.0\nheight = 0.1\nlength = 1.0"
+                .into(),
+            vec!["road.events[0].depth", "required"],
+        ),
+        (
+            "[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"step\"\nat = 1.0\nheight = 0.1\nlength = 1.0".into(),
+            vec!["road.events[0].length", "not a key"],
+        ),
+        ("[road]\nsource = \"flat\"\n[[road.events]]\nkind = \"ramp\"\nat = 1.0".into(), vec!["ramp", "bump"]),
+        ("[vehicle]\ntravel_limit = 0.0".into(), vec!["vehicle.travel_limit", "> 0"]),
+        ("[vehicle]\nbump_stop_stiffness = -1.0".into(), vec!["vehicle.bump_stop_stiffness", ">= 0"]),
+        ("[vehicle]\ntyre_contact = \"sticky\"".into(), vec!["sticky", "unilateral"]),
+    ];
+    for (toml, needles) in cases {
+        let e = env_err(&toml);
+        for n in needles {
+            assert!(e.contains(n), "{toml}\n=> {e}\n(missing {n:?})");
+        }
+    }
+    // a binary road copied as text (every LF became CR LF): the payload's size no longer matches
+    let dir = std::env::temp_dir().join(format!("halfcar-bad-roads-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bytes = std::fs::read(&crg).unwrap();
+    let mut damaged = Vec::with_capacity(bytes.len() + 4096);
+    for &b in &bytes {
+        if b == b'\n' {
+            damaged.push(b'\r');
+        }
+        damaged.push(b);
+    }
+    let bad = dir.join("copied_as_text.crg");
+    std::fs::write(&bad, damaged).unwrap();
+    let e = env_err(&format!("[road]\nsource = \"crg\"\nfile = {:?}", bad.display().to_string()));
+    assert!(e.contains("copied_as_text.crg") && e.contains("road.file"), "{e}");
+    let truncated = dir.join("truncated.crg");
+    std::fs::write(&truncated, &bytes[..bytes.len() - 1000]).unwrap();
+    let e = env_err(&format!("[road]\nsource = \"crg\"\nfile = {:?}", truncated.display().to_string()));
+    assert!(e.contains("truncated.crg") && e.contains("byte"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_relative_road_file_is_relative_to_the_config_file() {
+    let dir = std::env::temp_dir().join(format!("halfcar-rel-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("roads")).unwrap();
+    std::fs::copy(csv_road(), dir.join("roads/r.csv")).unwrap();
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, "[road]\nsource = \"profile\"\nfile = \"roads/r.csv\"\n").unwrap();
+    let c = Config::load(Some(&cfg), &[]).unwrap();
+    assert_eq!(c.road.file.as_deref(), Some(dir.join("roads/r.csv").display().to_string().as_str()));
+    BatchEnv::new(c, 1).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -111,3 +111,32 @@ def test_bad_roads_are_config_errors(road: dict, needle: str) -> None:
     with pytest.raises(ConfigError, match=None) as e:
         HalfCarVectorEnv(num_envs=1, config={"road": road})
     assert needle in str(e.value), str(e.value)
+
+
+def test_road_command_on_a_crg_file_is_what_the_opencrg_library_returns(binary: str) -> None:
+    """End to end: the road `halfcar-env road` reports (front at u = u_start + x, rear L behind) is
+    ``crgEvaluv2z`` on the file as the C library's default modifiers place it (pycrg's
+    ``RoadSurface.open``: the reference line starting at z = 0), to 1e-9 m at every physics step."""
+    pycrg = pytest.importorskip("pycrg", reason="pycrg (the OpenCRG C library) is not installed")
+    path = ROADS / "belgian_block.crg"
+    surface = pycrg.RoadSurface.open(str(path))
+    for v in (-1.2, 0.0, 0.45):
+        out = subprocess.run(
+            [binary, "road", "--csv", "--duration", "1.3", "--set", "road.source=crg", "--set", f"road.file={path}"]
+            + ["--set", "road.speed=10", "--set", f"road.crg_v={v}"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        rows = np.array([[float(c) for c in line.split(",")] for line in out.stdout.splitlines()[1:]])
+        x, qf, qr = rows[:, 1], rows[:, 3], rows[:, 4]
+        u0, u1 = 730.0, 740.0
+        front = x <= u1 - u0
+        rear = (x - 2.8 >= 0) & (x - 2.8 <= u1 - u0)
+        assert front.sum() > 900 and rear.sum() > 400
+        zf = surface.uv_to_z_many(u0 + x[front], np.full(front.sum(), v))
+        zr = surface.uv_to_z_many(u0 + x[rear] - 2.8, np.full(rear.sum(), v))
+        assert np.max(np.abs(zf - qf[front])) <= 1e-9
+        assert np.max(np.abs(zr - qr[rear])) <= 1e-9
+        # past the end, "hold" keeps the end's elevation
+        assert np.all(qf[x > u1 - u0] == qf[front][-1]) or np.allclose(qf[x > u1 - u0], zf[-1], atol=1e-9)

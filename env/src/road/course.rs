@@ -33,7 +33,8 @@ pub struct Surface {
 #[derive(Debug)]
 enum RoadFile {
     Csv(Profile),
-    Crg(Crg, f64),
+    /// The file, the line `v`, and the elevation subtracted: the file's at `(u_start, 0)`.
+    Crg(Crg, f64, f64),
 }
 
 impl RoadFile {
@@ -42,20 +43,20 @@ impl RoadFile {
         match self {
             RoadFile::Csv(p) => (p.x_start(), p.x_end()),
             // u = reference_line_start_u + x
-            RoadFile::Crg(c, _) => (0.0, c.u_end() - c.u_start()),
+            RoadFile::Crg(c, ..) => (0.0, c.u_end() - c.u_start()),
         }
     }
     fn z_inside(&self, x: f64) -> f64 {
         match self {
             RoadFile::Csv(p) => p.z(x),
-            RoadFile::Crg(c, v) => c.z(c.u_start() + x, *v),
+            RoadFile::Crg(c, v, z0) => c.z(c.u_start() + x, *v) - z0,
         }
     }
     fn describe(&self, path: &str) -> String {
         let (lo, hi) = self.range();
         match self {
             RoadFile::Csv(_) => format!("{path} covers x in [{lo}, {hi}] m"),
-            RoadFile::Crg(c, _) => {
+            RoadFile::Crg(c, ..) => {
                 format!("{path} covers u in [{}, {}] m, i.e. x in [{lo}, {hi}] m", c.u_start(), c.u_end())
             }
         }
@@ -72,7 +73,15 @@ impl Surface {
         };
         let file = match (r.source, &r.file) {
             (RoadSource::Profile, Some(f)) => Some(RoadFile::Csv(Profile::open(Path::new(f)).map_err(io)?)),
-            (RoadSource::Crg, Some(f)) => Some(RoadFile::Crg(Crg::open(Path::new(f)).map_err(io)?, r.crg_v)),
+            (RoadSource::Crg, Some(f)) => {
+                // as the OpenCRG C library's default modifiers place it (what pycrg's
+                // `RoadSurface.open` and the simulation tools load): the reference line starting
+                // at z = 0. The file's absolute elevation (2.13 m for the Belgian block) would
+                // otherwise be a 2 m displacement of every state.
+                let crg = Crg::open(Path::new(f)).map_err(io)?;
+                let z0 = crg.z(crg.u_start(), 0.0);
+                Some(RoadFile::Crg(crg, r.crg_v, z0))
+            }
             _ => None,
         };
         Ok(Self { file: file.map(Arc::new), border: r.border, events: r.events.clone() })
@@ -114,7 +123,7 @@ impl Surface {
                 key: "road.border".into(),
                 value: "\"error\"".into(),
                 allowed: format!(
-                    "a road long enough for the episode: {}, but the wheels drive x in [{lo}, {hi}] m \
+                    "a road long enough for the episode: {}, but the wheels drive x in [{lo:.3}, {hi:.3}] m \
                      (road.start, the speed and sim.duration; the rear wheel is L behind). Use a shorter \
                      episode, another road.start, or road.border = \"hold\", \"repeat\" or \"zero\"",
                     f.describe(r.file.as_deref().unwrap_or("the file"))

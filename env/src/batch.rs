@@ -2,7 +2,9 @@
 //!
 //! ## Description
 //! Each car is MODEL.md's 5-DOF half car with a passenger seat on its own ISO 8608 random road
-//! (stream `seed + car_index`). One `step` holds the action for a control period of `sim.substeps`
+//! (stream `seed + car_index`), or on any road of MODEL.md §10 (`road.source`: flat, a CSV
+//! profile, an OpenCRG file; events; a speed profile; [`crate::road::course`]), with a
+//! unilateral tyre and bump stops by default. One `step` holds the action for a control period of `sim.substeps`
 //! RK4 steps of `sim.dt`, then reports observations, reward and flags.
 //!
 //! ## Observation (float32, each channel divided by its passive RMS: O(1) values)
@@ -43,6 +45,8 @@
 //!
 //! ## Version history
 //! * v0: initial release.
+//! * v1: MODEL.md §10: unilateral tyre and bump stops (defaults), road sources, events and speed
+//!   profiles, the transient metrics; divergence measured from the road under the car.
 
 // Index loops over structure-of-arrays lanes are the vectorised form; iterator rewrites would not be clearer.
 #![allow(clippy::needless_range_loop)]

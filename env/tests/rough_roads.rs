@@ -462,3 +462,22 @@ fn a_relative_road_file_is_relative_to_the_config_file() {
     BatchEnv::new(c, 1).unwrap();
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_readme_example_roads_load_and_run() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/roads");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let mut c = Config::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        c.control.mode = ControlMode::Passive;
+        let mut env = BatchEnv::new(c, 2).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let m = run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap();
+        assert!(m.values.iter().all(|v| v.is_finite()), "{}", path.display());
+        seen += 1;
+    }
+    assert!(seen >= 4, "{seen} example configs in {}", dir.display());
+}

@@ -950,11 +950,16 @@ impl Config {
                 allowed: format!("shorter than sim.duration ({} s) so that some samples are measured", s.duration),
             });
         }
+        self.validate_track()?;
         // the delayed rear road keeps wheelbase / (speed · dt) past front-road samples per car:
         // bounded, so that no config can make an env allocate without limit (80 KB per car here)
-        self.validate_track()?;
-        // with a speed profile the delay varies; the road checks it over the episode
-        let delay = if r.has_profile() { 0.0 } else { self.vehicle.wheelbase() / (self.road.speed * s.dt) };
+        // with a speed profile the delay varies (the road checks it over the episode); a
+        // deterministic road keeps no history (its rear wheel reads the road's table)
+        let delay = if r.has_profile() || r.source.is_deterministic() {
+            0.0
+        } else {
+            self.vehicle.wheelbase() / (self.road.speed * s.dt)
+        };
         if self.road.rear == RearRoad::Delayed && (delay.is_nan() || delay > MAX_DELAY_STEPS) {
             return Err(ConfigError::OutOfRange {
                 key: "road.speed".into(),

@@ -451,6 +451,17 @@ fn bad_roads_are_clear_errors() {
 }
 
 #[test]
+fn a_slow_deterministic_road_keeps_no_history() {
+    // the delayed random road's history bounds its speed from below; a flat road has no history
+    let c =
+        config("[road]\nsource = \"flat\"\nspeed = 0.05\n[[road.events]]\nkind = \"step\"\nat = 0.1\nheight = 0.01");
+    let mut env = BatchEnv::new(c, 1).unwrap();
+    let m = run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap();
+    assert!(m.get(0, "front_travel_max").unwrap() > 0.0, "the front wheel climbs the step at 5 cm/s");
+    assert!(Config::from_toml_str("[road]\nrear = \"delayed\"\nspeed = 0.05").is_err(), "the random road's history");
+}
+
+#[test]
 fn a_relative_road_file_is_relative_to_the_config_file() {
     let dir = std::env::temp_dir().join(format!("halfcar-rel-{}", std::process::id()));
     std::fs::create_dir_all(dir.join("roads")).unwrap();

@@ -278,9 +278,21 @@ unsafe fn advance_tile_avx2_fma(
 /// random part (exact AR(1) step in time, or in each step's distance under a speed profile; the
 /// delayed rear road reads the front history) plus the course's deterministic part.
 #[inline(always)]
-fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lanes: usize) -> (L, L) {
-    // lane l's row in the course's tables: its physics steps since the episode started
-    let row = |t: &Tile, l: usize| (t.steps[l] as usize).min(k.last - 1);
+fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lanes: usize, mom: &mut L) -> (L, L) {
+    // each lane's row in the course's tables (its physics steps since the episode started) and
+    // the pitch moment held over the step
+    let mut rows = [0u32; LANES];
+    if k.det || k.profile {
+        for l in 0..lanes {
+            rows[l] = (t.steps[l] as u32).min(k.last as u32 - 1);
+        }
+    }
+    if k.profile {
+        for l in 0..lanes {
+            mom[l] = c.moment[rows[l] as usize];
+        }
+    }
+    let row = |_: &Tile, l: usize| rows[l] as usize;
     let mut qf1 = Z;
     let mut qr1 = Z;
     if k.random {
@@ -311,9 +323,12 @@ fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lane
                 // each lane's rear wheel where the course puts it after this step
                 for l in 0..lanes {
                     let (lag, frac) = c.lag[row(t, l) + 1];
-                    let a = t.hist[(front + hl - lag) % hl][l];
-                    let b = t.hist[(front + 2 * hl - lag - 1) % hl][l];
-                    qr1[l] = (1.0 - frac) * a + frac * b;
+                    // (front − lag) and one older, modulo hl: lag ≤ hl − 2 and front < hl, so one
+                    // conditional subtraction each (an integer division per lane cost ~40 %)
+                    let a = front + hl - lag;
+                    let a = if a >= hl { a - hl } else { a };
+                    let b = if a == 0 { hl - 1 } else { a - 1 };
+                    qr1[l] = (1.0 - frac) * t.hist[a][l] + frac * t.hist[b][l];
                 }
             } else {
                 let rear_a = (front + hl - k.delay.0) % hl;
@@ -355,14 +370,9 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize,
     let h2 = 0.5 * h;
     let h6 = h / 6.0;
     for s in 0..k.substeps {
-        // the pitch moment of each lane's row of the course (0 at constant speed)
+        // the pitch moment held over the step (0 at constant speed)
         let mut mom = Z;
-        if k.profile {
-            for l in 0..lanes {
-                mom[l] = c.moment[(t.steps[l] as usize).min(k.last - 1)];
-            }
-        }
-        let (qf1, qr1) = advance_road(t, k, c, pos, s, lanes);
+        let (qf1, qr1) = advance_road(t, k, c, pos, s, lanes, &mut mom);
         for l in 0..lanes {
             let inp = StrutInput {
                 u_f: u.u_f[l],

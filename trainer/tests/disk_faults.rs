@@ -29,8 +29,10 @@ fn sh(cmd: &str, args: &[&str]) -> bool {
     Command::new(cmd).args(args).stderr(Stdio::null()).status().map(|s| s.success()).unwrap_or(false)
 }
 
-fn reference() -> Vec<f64> {
-    let out = std::env::temp_dir().join(format!("halfcar-disk-ref-{}", std::process::id()));
+/// The champion of an undisturbed run. `tag` keeps the two tests' runs apart: they run in
+/// parallel in one process, and a shared folder let one test delete the other's run mid-way.
+fn reference(tag: &str) -> Vec<f64> {
+    let out = std::env::temp_dir().join(format!("halfcar-disk-ref-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     assert!(train(&out, &[]).status.success());
     let c = Checkpoint::load(&out).unwrap().champion.unwrap();
@@ -56,7 +58,7 @@ fn a_full_disk_stops_train_with_a_clear_error_and_the_checkpoint_intact() {
         return;
     }
     let _guard = Tmpfs(mnt.clone());
-    let champion = reference();
+    let champion = reference("full");
     let out = mnt.join("run");
     // the disk fills up once the run has written its first checkpoint
     let child = Command::new(BIN)
@@ -137,6 +139,6 @@ fn a_read_only_output_folder_stops_train_with_a_clear_error_and_the_checkpoint_i
     assert_eq!(std::fs::read(out.join("checkpoint.bin")).unwrap(), before, "the checkpoint is untouched");
     let r = resume(&out);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_eq!(Checkpoint::load(&out).unwrap().champion, Some(reference()));
+    assert_eq!(Checkpoint::load(&out).unwrap().champion, Some(reference("read-only")));
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -314,17 +314,23 @@ impl Course {
 }
 
 /// One car's road computed without the tables, step by step: the reference of what the batched
-/// env's kernel does per car (same random stream, same arithmetic, a whole history searched
-/// instead of a ring read through a lag table). Yields `(q_f, q_r)` every physics step.
+/// env's kernel does per car (same random stream, same arithmetic, the front-road history searched
+/// by position instead of a ring read through a lag table). Yields `(q_f, q_r)` every physics step.
 #[derive(Clone, Debug)]
 pub struct Track {
     r: RoadParams,
-    course: Course,
+    course: Arc<Course>,
     sigma: f64,
     state: u64,
     k: usize,
-    /// the random part: (x, q) of every front sample so far (delayed) or the two wheels' AR states
-    hist: Vec<(f64, f64)>,
+    /// the delayed random road's front samples, oldest first: positions and elevations (at least
+    /// the `keep` newest, which reach past the rear wheel)
+    xs: Vec<f64>,
+    qs: Vec<f64>,
+    keep: usize,
+    /// the rear wheel's fixed delay at constant speed; `None` under a speed profile
+    delay: Option<(usize, f64)>,
+    /// the random part under the two wheels (the AR states of an independent road)
     rand: (f64, f64),
     q: (f64, f64),
 }
@@ -332,15 +338,23 @@ pub struct Track {
 impl Track {
     /// The road of car stream `seed + index` under `config` (the course as the env builds it).
     pub fn new(config: &Config, phys_steps: usize, seed: u64, index: u64) -> Result<Self, ConfigError> {
-        let course = Course::new(config, phys_steps)?;
+        Ok(Self::on(config, Arc::new(Course::new(config, phys_steps)?), seed, index))
+    }
+
+    /// The same on a course already built for `config` (several cars share one).
+    pub fn on(config: &Config, course: Arc<Course>, seed: u64, index: u64) -> Self {
         let r = config.road.clone();
+        let delay = course.lag.is_empty().then(|| super::rear_delay_steps(course.wheelbase, r.speed, course.dt));
         let mut t = Self {
             sigma: r.variance().sqrt(),
             state: rng::stream_state(seed, index),
             course,
             r,
             k: 0,
-            hist: vec![],
+            xs: vec![],
+            qs: vec![],
+            keep: 0,
+            delay,
             rand: (0.0, 0.0),
             q: (0.0, 0.0),
         };
@@ -348,7 +362,7 @@ impl Track {
             t.start_random();
         }
         t.q = t.total();
-        Ok(t)
+        t
     }
 
     fn start_random(&mut self) {
@@ -358,29 +372,29 @@ impl Track {
             self.rand = (c.pre.sigma * n1, c.pre.sigma * n2);
             return;
         }
-        // delayed: the same history the env draws, at the pre-start spacing
-        let (len, delay) = if c.lag.is_empty() {
-            let d = super::rear_delay_steps(c.wheelbase, self.r.speed, c.dt);
-            (super::history_len(d, 0), Some(d))
-        } else {
-            (c.hist_len, None)
+        // delayed: the same history the env draws, at the pre-start spacing; as long as the
+        // env's, so it always reaches past the rear wheel
+        let len = match self.delay {
+            Some(d) => super::history_len(d, 0),
+            None => c.hist_len,
         };
-        let samples = rng_start(&c.pre, len, &mut self.state);
+        self.qs = rng_start(&c.pre, len, &mut self.state);
         let x0 = c.position(0);
-        self.hist = samples.iter().enumerate().map(|(i, &q)| (x0 - (len - 1 - i) as f64 * c.pre_dx, q)).collect();
-        self.rand = (samples[len - 1], self.rear_random(delay));
+        self.xs = (0..len).map(|i| x0 - (len - 1 - i) as f64 * c.pre_dx).collect();
+        self.keep = len;
+        self.rand = (self.qs[len - 1], self.rear_random());
     }
 
     /// The rear wheel's random road from the history.
-    fn rear_random(&self, delay: Option<(usize, f64)>) -> f64 {
-        let n = self.hist.len();
-        match delay {
+    fn rear_random(&self) -> f64 {
+        let (xs, qs) = (&self.xs, &self.qs);
+        let n = qs.len();
+        match self.delay {
             // constant speed: the env's fixed delay (super::delayed_rear)
-            Some(d) => (1.0 - d.1) * self.hist[n - 1 - d.0].1 + d.1 * self.hist[n - 2 - d.0].1,
+            Some(d) => (1.0 - d.1) * qs[n - 1 - d.0] + d.1 * qs[n - 2 - d.0],
             None => {
-                let xs: Vec<f64> = self.hist.iter().map(|h| h.0).collect();
-                let (j, frac) = rear_sample(&xs, xs[n - 1] - self.course.wheelbase);
-                (1.0 - frac) * self.hist[j].1 + frac * self.hist[j - 1].1
+                let (j, frac) = rear_sample(xs, xs[n - 1] - self.course.wheelbase);
+                (1.0 - frac) * qs[j] + frac * qs[j - 1]
             }
         }
     }
@@ -423,14 +437,16 @@ impl Track {
             if self.r.rear == RearRoad::Independent {
                 self.rand = (next(self.rand.0, n1), next(self.rand.1, n2));
             } else {
-                let q = next(self.hist.last().expect("a history").1, n1);
-                self.hist.push((c.position(self.k + 1), q));
-                let delay = if c.lag.is_empty() {
-                    Some(super::rear_delay_steps(c.wheelbase, self.r.speed, c.dt))
-                } else {
-                    None
-                };
-                self.rand = (q, self.rear_random(delay));
+                let q = next(*self.qs.last().expect("a history"), n1);
+                let x = c.position(self.k + 1);
+                // the `keep` newest samples reach past the rear wheel: drop older ones now and then
+                if self.qs.len() >= 2 * self.keep {
+                    self.xs.drain(..self.keep);
+                    self.qs.drain(..self.keep);
+                }
+                self.xs.push(x);
+                self.qs.push(q);
+                self.rand = (q, self.rear_random());
             }
         }
         self.k += 1;

@@ -36,8 +36,9 @@ pub fn run(a: RoadArgs) -> Result<()> {
         c.sim.dt
     );
     let steps = (duration / c.sim.dt).round() as usize;
-    let mut cars: Vec<Track> =
-        (0..a.cars as u64).map(|i| Track::new(&c, steps, a.seed, i)).collect::<Result<_, _>>()?;
+    // one course (the road file read once) for every car
+    let course = std::sync::Arc::new(halfcar_env::road::Course::new(&c, steps)?);
+    let mut cars: Vec<Track> = (0..a.cars as u64).map(|i| Track::on(&c, course.clone(), a.seed, i)).collect();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let extra: String = (1..a.cars).map(|i| format!(",q_f_{i},q_r_{i}")).collect();
     if a.csv {

@@ -778,18 +778,8 @@ fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, c: &Course, pos: usize) {
 /// The 9 `sensors` channels of lane `l`, SI.
 #[inline(always)]
 fn sensors(t: &Tile, l: usize, p: &Plant) -> [f64; 9] {
-    let x = &t.x;
-    [
-        t.acc_b[l],
-        t.acc_th[l],
-        t.acc_p[l],
-        x[1][l] + p.a * x[2][l] - x[3][l],
-        x[1][l] - p.b * x[2][l] - x[4][l],
-        x[6][l] + p.a * x[7][l] - x[8][l],
-        x[6][l] - p.b * x[7][l] - x[9][l],
-        x[6][l] + p.a * x[7][l],
-        x[6][l] - p.b * x[7][l],
-    ]
+    let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
+    crate::model::sensor_values(&x, [t.acc_b[l], t.acc_th[l], t.acc_p[l]], p)
 }
 
 /// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road

@@ -233,6 +233,25 @@ pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plan
     ([vp, vb, w, vuf, vur, acc_p, acc_b, acc_th, acc_uf, acc_ur], Forces { f_s, f_f, f_r, damp_f, damp_r, f_tf, f_tr })
 }
 
+/// The 9 `sensors` observation channels (SI) of state `x` with the accelerations `acc` =
+/// `[z̈_b, θ̈, z̈_p]`: body, pitch and passenger acceleration, front and rear travel, front and rear
+/// travel rate, front and rear body-corner velocity. The batched kernel and the one-car plant
+/// ([`crate::car::OneCar`]) both call it, so they round alike.
+#[inline(always)]
+pub fn sensor_values(x: &[f64; 10], acc: [f64; 3], p: &Plant) -> [f64; 9] {
+    [
+        acc[0],
+        acc[1],
+        acc[2],
+        x[1] + p.a * x[2] - x[3],
+        x[1] - p.b * x[2] - x[4],
+        x[6] + p.a * x[7] - x[8],
+        x[6] - p.b * x[7] - x[9],
+        x[6] + p.a * x[7],
+        x[6] - p.b * x[7],
+    ]
+}
+
 /// One RK4 step of length `h` with the road moving linearly from `q0` to `q1` over the step.
 pub fn rk4_step(x: &mut [f64; 10], q0: (f64, f64), q1: (f64, f64), h: f64, inp: &StrutInput, p: &Plant) {
     let qm = (0.5 * (q0.0 + q1.0), 0.5 * (q0.1 + q1.1));

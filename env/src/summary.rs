@@ -187,6 +187,17 @@ pub fn run_constant_action(
     seed: u64,
     action: [f32; 2],
 ) -> Result<Metrics, halfcar_protocol::EnvError> {
+    run_observed(env, seed, action, |_| {})
+}
+
+/// [`run_constant_action`], calling `after` with the env after the reset and after every step
+/// (`simulate --trace` records car 0's trajectory so).
+pub fn run_observed<E: halfcar_protocol::VecEnv + ?Sized>(
+    env: &mut E,
+    seed: u64,
+    action: [f32; 2],
+    mut after: impl FnMut(&E),
+) -> Result<Metrics, halfcar_protocol::EnvError> {
     let spec = env.spec().clone();
     let n = spec.num_envs;
     let mut obs = vec![0.0f32; n * spec.obs_dim];
@@ -195,6 +206,7 @@ pub fn run_constant_action(
     let mut trunc = vec![0u8; n];
     let actions: Vec<f32> = (0..n).flat_map(|_| action).collect();
     env.reset(seed, &mut obs)?;
+    after(env);
     for _ in 0..spec.max_episode_steps {
         env.step(
             &actions,
@@ -205,6 +217,7 @@ pub fn run_constant_action(
                 truncated: &mut trunc,
             },
         )?;
+        after(env);
     }
     env.metrics()
 }

@@ -2,6 +2,7 @@
 //! the one-car reference (road sources, events, speed profiles, unilateral tyres, bump stops, the
 //! pitch moment) bit for bit, thread-count independence, and the random road in distance.
 
+use halfcar_env::car::OneCar;
 use halfcar_env::damper::SemiActiveMap;
 use halfcar_env::model::{rk4_step, static_equilibrium, Plant, StrutInput};
 use halfcar_env::params::{ControlMode, RearRoad};
@@ -253,6 +254,59 @@ fn kernel_equals_the_one_car_reference_on_rough_roads() {
             for (i, rows) in refs.iter().enumerate() {
                 assert_eq!(env.state(i), rows[s], "{name}: car {i} step {s}");
             }
+        }
+    }
+}
+
+#[test]
+fn the_one_car_plant_of_the_fmu_is_the_kernel_bit_for_bit() {
+    // `car::OneCar` (what the plant FMU integrates) driven by the one-car road reference gives
+    // the kernel's states, accelerations and cost J on every rough config (both control modes,
+    // flying wheels, stops, the pitch moment of a speed profile)
+    for (name, mut c) in rough_configs() {
+        c.sim.duration = 2.0;
+        c.sim.warmup = 0.25;
+        let (n, steps) = (3, 2000);
+        let mut env = BatchEnv::new(c.clone(), n).unwrap();
+        let od = env.spec().obs_dim;
+        let mut obs = vec![0.0f32; n * od];
+        env.reset(11, &mut obs).unwrap();
+        let act = |s: usize, car: usize| [wiggle(s, 2 * car), wiggle(s, 2 * car + 1)];
+        let episode = (c.sim.episode_steps() + 1) as usize;
+        let mut cars: Vec<(Track, OneCar, f64)> = (0..n as u64)
+            .map(|i| {
+                let road = Track::new(&c, episode, 11, i).unwrap();
+                let mut car = OneCar::new(&c);
+                car.rest_on(road.current());
+                (road, car, 0.0)
+            })
+            .collect();
+        let warmup = c.sim.warmup_steps() as usize;
+        let mh = c.vehicle.body_mass * c.vehicle.cg_height;
+        let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+        for s in 0..steps {
+            let a: Vec<f32> = (0..n).flat_map(|car| act(s, car)).collect();
+            env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+                .unwrap();
+            for (i, (road, car, j)) in cars.iter_mut().enumerate() {
+                let a_x = if c.road.has_profile() { road.course().mean_acceleration(s) } else { 0.0 };
+                let inp = car.action_input(act(s, i), a_x);
+                assert_eq!(inp.moment, mh * a_x);
+                let q0 = road.current();
+                let q1 = road.advance();
+                car.step(&inp, q0, q1);
+                assert_eq!(env.state(i), car.full(), "{name}: car {i} step {s}");
+                assert_eq!(env.accelerations(i), car.acc, "{name}: car {i} step {s}");
+                if s + 1 > warmup {
+                    *j += car.cost;
+                }
+            }
+        }
+        let m = env.metrics().unwrap();
+        for (i, (_, _, j)) in cars.iter().enumerate() {
+            let want = m.get(i, "J").unwrap();
+            // the env divides by multiplying with 1/samples
+            assert_eq!(*j * (1.0 / (steps - warmup) as f64), want, "{name}: car {i} J");
         }
     }
 }

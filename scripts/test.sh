@@ -6,8 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # the halfcar-env binary is spawned by the end-to-end tests and by the Python client; the Python
-# neuroevolution tests compare with halfcar-train
-cargo build -p halfcar-env -p halfcar-trainer
+# neuroevolution tests compare with halfcar-train; the FMU tests export FMUs with the library of
+# halfcar-fmu (found beside the binaries)
+cargo build -p halfcar-env -p halfcar-trainer -p halfcar-fmu
 cargo test --workspace
 py="$(python-client/scripts/install-test-deps.sh | tail -n 1)"
 HALFCAR_ENV_BIN="$PWD/target/debug/halfcar-env" HALFCAR_TRAIN_BIN="$PWD/target/debug/halfcar-train" \

@@ -9,8 +9,10 @@
 #![warn(missing_docs)]
 
 pub mod batch;
+pub mod car;
 pub mod cli;
 pub mod damper;
+pub mod fmu;
 pub mod linear;
 pub mod lqr;
 pub mod metrics;

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Creates (or reuses) the Python test environment of python-client and installs the package with
-# its test and ray extras (pytest, stable-baselines3 and so torch; Ray for the distributed tests).
+# its test and ray extras (pytest, stable-baselines3 and so torch, pycrg, FMPy; Ray for the
+# distributed tests).
 #
 #   python-client/scripts/install-test-deps.sh      # prints the venv's python at the end
 #
@@ -17,5 +18,5 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install --quiet --upgrade pip
 "$venv/bin/python" -m pip install --quiet -e "$here[test,ray]"
-"$venv/bin/python" -c 'import halfcar_gym, iceoryx2, gymnasium, stable_baselines3, torch, ray; print("halfcar_gym", halfcar_gym.__version__, "gymnasium", gymnasium.__version__, "sb3", stable_baselines3.__version__, "torch", torch.__version__, "ray", ray.__version__)' >&2
+"$venv/bin/python" -c 'import halfcar_gym, iceoryx2, gymnasium, stable_baselines3, torch, ray, fmpy; print("halfcar_gym", halfcar_gym.__version__, "gymnasium", gymnasium.__version__, "sb3", stable_baselines3.__version__, "torch", torch.__version__, "ray", ray.__version__, "fmpy", fmpy.__version__)' >&2
 echo "$venv/bin/python"

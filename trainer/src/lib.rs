@@ -10,6 +10,7 @@ pub mod bench;
 pub mod cli;
 pub mod envs;
 pub mod eval;
+pub mod fmu;
 pub mod ga;
 pub mod gdx;
 pub mod mlp;

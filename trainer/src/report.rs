@@ -94,6 +94,11 @@ pub struct Trace {
     pub steps: usize,
     /// One vector per [`TRACE_CHANNELS`] entry, car-major (`car · steps + step`).
     pub data: Vec<Vec<f64>>,
+    /// The policy's observation channels (`obs_names`).
+    pub obs_names: Vec<String>,
+    /// One vector per observation channel, car-major: the observation the policy chose step
+    /// `k`'s action from (the reset observation for step 0), in SI units (`obs × scale`).
+    pub obs: Vec<Vec<f64>>,
 }
 
 impl Trace {
@@ -124,7 +129,14 @@ pub fn record_trace(spec: &str, config: &Config, seed: u64, cars: usize) -> Resu
     let v = &cfg.vehicle;
     let fmax = if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 };
     let mut data = vec![vec![0.0; cars * steps]; TRACE_CHANNELS.len()];
+    let od = es.obs_dim;
+    let mut seen = vec![vec![0.0; cars * steps]; od];
     for k in 0..steps {
+        for c in 0..cars {
+            for (i, col) in seen.iter_mut().enumerate() {
+                col[c * steps + k] = obs[c * od + i] as f64 * es.obs_scales[i];
+            }
+        }
         policy.act(&es, &obs, &mut act);
         env.step(&act, StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc })?;
         for c in 0..cars {
@@ -153,7 +165,17 @@ pub fn record_trace(spec: &str, config: &Config, seed: u64, cars: usize) -> Resu
     }
     let metrics = env.metrics()?;
     let warmup_steps = (cfg.sim.warmup / es.control_dt).round() as usize;
-    Ok((Trace { name: policy.name(), dt: es.control_dt, warmup_steps, cars, steps, data }, metrics))
+    let trace = Trace {
+        name: policy.name(),
+        dt: es.control_dt,
+        warmup_steps,
+        cars,
+        steps,
+        data,
+        obs_names: es.obs_names,
+        obs: seen,
+    };
+    Ok((trace, metrics))
 }
 
 /// A Table 1 row: JSON key of `evaluate --json`, label, unit.
@@ -405,12 +427,19 @@ pub fn write_report(opts: &ReportOptions, mut progress: impl FnMut(&str)) -> Res
     Ok(Report { files, policy: pe, baseline: be, table })
 }
 
-/// `traces.csv`: time and every channel of car `car` for the policy and the baseline.
+/// `traces.csv`: time and every channel of car `car` for the policy and the baseline, then the
+/// observations each chose its action from (`policy_obs_NAME[unit]`, SI: the inputs of the
+/// controller FMU, `halfcar-train export-fmu`).
 fn traces_csv(p: &Trace, b: &Trace, car: usize) -> String {
     let mut s = String::from("t");
     for (tag, _) in [("policy", p), ("baseline", b)] {
         for (n, u) in TRACE_CHANNELS {
             let _ = write!(s, ",{tag}_{n}[{u}]");
+        }
+    }
+    for (tag, tr) in [("policy", p), ("baseline", b)] {
+        for n in &tr.obs_names {
+            let _ = write!(s, ",{tag}_obs_{n}[{}]", halfcar_env::fmu::channel_unit(n).0);
         }
     }
     s.push('\n');
@@ -419,6 +448,11 @@ fn traces_csv(p: &Trace, b: &Trace, car: usize) -> String {
         for tr in [p, b] {
             for (n, _) in TRACE_CHANNELS {
                 let _ = write!(s, ",{}", tr.channel(n, car)[k]);
+            }
+        }
+        for tr in [p, b] {
+            for col in &tr.obs {
+                let _ = write!(s, ",{}", col[car * tr.steps + k]);
             }
         }
         s.push('\n');

@@ -9,6 +9,7 @@
 //! * `bench-ipc`: lockstep round trip and throughput over shared memory versus in-process.
 //! * `config`: the effective config as JSON.
 //! * `road`: what car 0's wheels meet, one row per physics step (t, x, V, q_f, q_r).
+//! * `export-fmu`: the plant as an FMI 2.0 Co-Simulation FMU (`halfcar_env::fmu::plant`).
 //! * `soak`: many sessions through one server for a long time, with sessions opened and closed
 //!   meanwhile; checks memory and that no step is lost.
 
@@ -79,6 +80,11 @@ enum Cmd {
         /// Deadline of each remote call, seconds (with `--env ipc:NAME`).
         #[arg(long, default_value_t = 5.0)]
         timeout: f64,
+        /// Also write car 0's trajectory to this CSV, one row per control step from the reset:
+        /// `t`, the 12 states of `full` (z_p … q_r, SI) and `body_acc,pitch_acc,passenger_acc`
+        /// (in-process env only).
+        #[arg(long, value_name = "FILE.csv")]
+        trace: Option<PathBuf>,
     },
     /// Run the in-process env from `seed` on the actions in a file and write every output, raw:
     /// the fixture other clients (the Python tests) compare with bit for bit.
@@ -140,6 +146,19 @@ enum Cmd {
     /// Print what car 0's wheels meet, one row per physics step: time, front contact point x,
     /// speed V and the road under the front and rear tyre (a table, or CSV `t,x,V,q_f,q_r`).
     Road(road::RoadArgs),
+    /// Export the plant (the half car of MODEL.md with the configured damper, tyre contact and
+    /// bump stops) as an FMI 2.0 Co-Simulation FMU; needs the library of `cargo build -p
+    /// halfcar-fmu`.
+    ExportFmu {
+        #[command(flatten)]
+        config: ConfigArgs,
+        /// The FMU to write (e.g. halfcar.fmu).
+        #[arg(long)]
+        out: PathBuf,
+        /// The FMU library libhalfcar_fmu.so (default: beside this executable; or $HALFCAR_FMU_LIB).
+        #[arg(long)]
+        lib: Option<PathBuf>,
+    },
 }
 
 /// Where `simulate` runs its cars.
@@ -181,7 +200,7 @@ fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Config { config } => println!("{}", config.load()?.to_json()),
-        Cmd::Simulate { config, cars, seed, action, json, env, timeout } => {
+        Cmd::Simulate { config, cars, seed, action, json, env, timeout, trace } => {
             let target = parse_env_target(&env)?;
             let mut cfg = config.load()?;
             let action = match action {
@@ -192,20 +211,49 @@ fn run() -> Result<()> {
                 }
             };
             anyhow::ensure!(cars >= 1, "--cars {cars} is out of range: at least 1");
-            let mut env: Box<dyn VecEnv> = match target {
-                EnvTarget::Local => Box::new(BatchEnv::new(cfg, cars)?),
-                EnvTarget::Ipc(name) => {
-                    anyhow::ensure!(
-                        timeout.is_finite() && timeout > 0.0,
-                        "--timeout {timeout} is out of range: a number of seconds > 0"
-                    );
-                    let opts = RemoteEnvOptions { timeout: Duration::from_secs_f64(timeout), ..Default::default() };
-                    let config: serde_json::Value = serde_json::from_str(&cfg.to_json())?;
-                    Box::new(RemoteEnv::connect(&name, Some(config), cars, opts)?)
+            let m = match (target, &trace) {
+                (EnvTarget::Local, Some(path)) => {
+                    let mut env = BatchEnv::new(cfg, cars)?;
+                    let dt = env.spec().control_dt;
+                    let mut text = String::from("t");
+                    for n in halfcar_env::model::STATE_NAMES.iter().chain(&["body_acc", "pitch_acc", "passenger_acc"]) {
+                        text.push_str(&format!(",{n}"));
+                    }
+                    text.push('\n');
+                    let mut k = 0usize;
+                    let m = halfcar_env::summary::run_observed(&mut env, seed, action, |e| {
+                        text.push_str(&format!("{}", k as f64 * dt));
+                        for v in e.state(0).iter().chain(&e.accelerations(0)) {
+                            text.push_str(&format!(",{v}"));
+                        }
+                        text.push('\n');
+                        k += 1;
+                    })?;
+                    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+                    m
+                }
+                (EnvTarget::Ipc(_), Some(_)) => {
+                    anyhow::bail!("--trace records the in-process env: use it with --env local")
+                }
+                (target, None) => {
+                    let mut env: Box<dyn VecEnv> = match target {
+                        EnvTarget::Local => Box::new(BatchEnv::new(cfg, cars)?),
+                        EnvTarget::Ipc(name) => {
+                            anyhow::ensure!(
+                                timeout.is_finite() && timeout > 0.0,
+                                "--timeout {timeout} is out of range: a number of seconds > 0"
+                            );
+                            let opts =
+                                RemoteEnvOptions { timeout: Duration::from_secs_f64(timeout), ..Default::default() };
+                            let config: serde_json::Value = serde_json::from_str(&cfg.to_json())?;
+                            Box::new(RemoteEnv::connect(&name, Some(config), cars, opts)?)
+                        }
+                    };
+                    let m = run_constant_action(env.as_mut(), seed, action)?;
+                    env.close()?;
+                    m
                 }
             };
-            let m = run_constant_action(env.as_mut(), seed, action)?;
-            env.close()?;
             let s = Summary::from_metrics(&m, None);
             if json {
                 println!("{}", serde_json::to_string(&s)?);
@@ -277,6 +325,22 @@ fn run() -> Result<()> {
         Cmd::Soak(args) => soak::run(args)?,
         Cmd::Road(args) => road::run(args)?,
         Cmd::CrgEval(args) => crg_eval::run(args)?,
+        Cmd::ExportFmu { config, out, lib } => {
+            let cfg = config.load()?;
+            let lib = halfcar_env::fmu::find_library(lib.as_deref())?;
+            let d = halfcar_env::fmu::plant::export(&cfg, &out, &lib)?;
+            let count = |c| d.variables.iter().filter(|v| v.causality == c).count();
+            use halfcar_env::fmu::Causality::*;
+            println!(
+                "wrote {} ({}: {} inputs, {} outputs, {} parameters, step {} s)",
+                out.display(),
+                d.model_name,
+                count(Input),
+                count(Output),
+                count(Parameter),
+                d.experiment.2
+            );
+        }
     }
     Ok(())
 }

@@ -26,6 +26,8 @@ enum Cmd {
     Benchmark(cli::benchmark::BenchmarkArgs),
     /// Write the paper's figures and Table 1 for a policy against a baseline.
     Report(cli::report::ReportArgs),
+    /// Export a policy as an FMI 2.0 Co-Simulation FMU (for Simulink, OpenModelica, Dymola, …).
+    ExportFmu(cli::export_fmu::ExportFmuArgs),
     /// Search preview-LQR design weights that beat all six of the paper's Table 1 improvements.
     TunePreview(cli::tune_preview::TunePreviewArgs),
 }
@@ -41,5 +43,6 @@ fn run() -> anyhow::Result<()> {
         Cmd::Benchmark(a) => cli::benchmark::run(a),
         Cmd::Report(a) => cli::report::run(a),
         Cmd::TunePreview(a) => cli::tune_preview::run(a),
+        Cmd::ExportFmu(a) => cli::export_fmu::run(a),
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod benchmark;
 pub mod evaluate;
+pub mod export_fmu;
 pub mod report;
 pub mod train;
 pub mod tune_preview;

@@ -30,7 +30,11 @@
 //!
 //! ## Reward
 //! `−J(t)` of MODEL.md §6 averaged over the control period's physics steps (J = 1 on average for
-//! the linear passive car).
+//! the linear passive car). The step on which a car diverges (terminates) instead pays
+//! `−DIVERGED_COST` (100, the GA's J of a diverged car) for itself and every control period the
+//! episode had left: its return is worse than that of any car that survives the episode with a
+//! mean J below 100 (100 times the passive car's), so that no agent is paid to crash — rewards
+//! are negative, and without the penalty the steps a crash skips would be a gain.
 //!
 //! ## Starting state
 //! Road drawn from its stationary distribution, car at rest in static equilibrium on it.
@@ -47,6 +51,8 @@
 //! * v0: initial release.
 //! * v1: MODEL.md §10: unilateral tyre and bump stops (defaults), road sources, events and speed
 //!   profiles, the transient metrics; divergence measured from the road under the car.
+//! * v2: the terminating step of a diverged car pays [`DIVERGED_COST`] per control period left
+//!   (before: its own, often non-finite, −J).
 
 // Index loops over structure-of-arrays lanes are the vectorised form; iterator rewrites would not be clearer.
 #![allow(clippy::needless_range_loop)]
@@ -79,6 +85,11 @@ const TILES_PER_CHUNK: usize = 4;
 pub const CHUNK_CARS: usize = LANES * TILES_PER_CHUNK;
 /// Displacement beyond which an episode terminates, m.
 pub const DIVERGENCE_LIMIT: f64 = 0.5;
+
+/// The cost per control period of a car that diverged: the terminating step's reward is
+/// `−DIVERGED_COST × (control periods left in the episode, this one included)`; also the J the
+/// GA scores a diverged car with (`halfcar_trainer::train::DIVERGED_J`).
+pub const DIVERGED_COST: f64 = 100.0;
 
 type L = [f64; LANES];
 const Z: L = [0.0; LANES];
@@ -1057,9 +1068,14 @@ impl BatchEnv {
             let rewards = &mut out.rewards[base..base + real];
             let terminated = &mut out.terminated[base..base + real];
             let truncated = &mut out.truncated[base..base + real];
+            let inv_sub = 1.0 / k.substeps as f64;
             for l in 0..real {
                 let live = !t.pending[l];
-                rewards[l] = if live { (-cost[l]) as f32 } else { 0.0 };
+                // a diverged car pays for the rest of its episode (control periods left after
+                // this one, plus this one)
+                let left = (k.episode_phys - t.steps[l]) * inv_sub + 1.0;
+                let r = if term[l] { -DIVERGED_COST * left.round() } else { -cost[l] };
+                rewards[l] = if live { r as f32 } else { 0.0 };
                 terminated[l] = (live & term[l]) as u8;
                 truncated[l] = (live & trunc[l]) as u8;
             }

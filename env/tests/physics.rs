@@ -317,8 +317,13 @@ fn divergence_terminates() {
         env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr }).unwrap();
         if te[0] == 1 {
             ended = true;
+            // the terminating step pays DIVERGED_COST for itself and every step left: 10 s of
+            // 1 ms steps, k done before this one
+            let left = env.spec().max_episode_steps as f64 - k as f64;
+            assert_eq!(r[0], (-halfcar_env::batch::DIVERGED_COST * left) as f32, "step {k}");
             break;
         }
+        assert!(r[0].is_finite() && r[0] < 0.0);
     }
     assert!(ended, "a 1 MN actuator must throw the body beyond 0.5 m");
 }

@@ -105,11 +105,17 @@ def test_vecenv_one_car_diverges() -> None:
         venv.reset()
         a = np.zeros((4, 2), np.float32)
         a[0] = [1.0, 1.0]
-        for _ in range(50):
+        returns = np.zeros(4)
+        for k in range(50):
             obs, rew, done, infos = venv.step(a)
+            returns += rew
             if done.any():
                 break
         assert done.tolist() == [True, False, False, False]
+        # the episode contract: the terminating step pays DIVERGED_COST (100) for itself and every
+        # control period left (100 per 1 s episode, k done before), as the Rust env does
+        assert rew[0] == np.float32(-100.0 * (100 - k)), (k, rew[0])
+        assert returns[0] < -100.0 * (100 - k) and returns[0] < 10 * returns[1:].min()
         assert "terminal_observation" in infos[0] and infos[0]["TimeLimit.truncated"] is False
         assert all("terminal_observation" not in i for i in infos[1:])
         assert np.all(np.isfinite(obs)) and np.abs(obs[0]).max() < np.abs(infos[0]["terminal_observation"]).max()

@@ -54,7 +54,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// J of a car that diverged (terminated) during a fitness episode.
-pub const DIVERGED_J: f64 = 100.0;
+pub const DIVERGED_J: f64 = halfcar_env::batch::DIVERGED_COST;
 
 /// What the GA maximises.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]

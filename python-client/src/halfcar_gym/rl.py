@@ -1,0 +1,412 @@
+"""``python -m halfcar_gym.rl``: reinforcement learning on the half car with stable-baselines3,
+scored exactly as ``halfcar-train train`` scores its GA champion, and exported to ``policy.bin``.
+
+::
+
+    python -m halfcar_gym.rl --algo ppo --minutes 10 --out runs/rl-ppo
+    python -m halfcar_gym.rl --algo sac --minutes 10 --set road.class=D --out runs/rl-sac
+
+The default problem is the GA's: the ``sensors`` observation, a 10 ms control period
+(``sim.substeps = 10``), 10 s episodes (1 s of warm-up not scored), class C at 20 m/s. Every
+``--eval-every`` seconds of training the current actor is exported to the project's MLP (the
+paper's bipolar sigmoid is ``tanh(x/2)``, so a tanh network maps onto it exactly by doubling each
+tanh layer's weights) and scored on the run's held-out roads: ``--heldout-cars`` cars from
+``heldout_seed(seed)``, the config's full episode, J̄ = the mean of the env's per-car J with 100
+for a car that diverged — :func:`halfcar_gym.neuro.run_episode`, the Python port of the Rust
+trainer's evaluator, bit for bit. So an RL J̄ and a GA J̄ are the same number on the same roads.
+
+Writes into ``--out``: ``policy.bin`` + ``policy.json`` (the last actor: ``halfcar-train evaluate``,
+``report``, ``benchmark`` and ``export-fmu`` take it), ``curve.csv`` (wall time, env steps,
+held-out J̄ per evaluation), ``learning_curve.png``, ``results.json`` (algorithm, hyperparameters,
+final J̄, the passive car's J̄ on the same roads, ``halfcar-train evaluate``'s J̄ of the exported
+file when the binary is built) and SB3's ``model.zip``.
+
+Hyperparameters (:data:`HYPERPARAMETERS`) start from the stable-baselines3 / rl-baselines3-zoo
+defaults for continuous control and were changed only where a measurement on this env said so;
+README's RL section lists what was tried.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .neuro import DIVERGED_J, effective_config, heldout_seed, mean_in_order, run_episode
+from .policy import BIPOLAR, LINEAR, Net, PolicyFile, Score
+
+ALGOS = ("ppo", "sac", "td3")
+
+#: The RL problem unless ``--config``/``--set`` say otherwise: the GA's (README "Training").
+DEFAULT_SETS = ("observation=\"sensors\"", "sim.substeps=10", "sim.duration=10.0", "sim.warmup=1.0")
+
+#: Per algorithm: cars stepped together and the SB3 constructor's keyword arguments (the
+#: activation is tanh everywhere: the exported network is the paper's sigmoid family).
+HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo": {
+        "envs": 32,
+        "n_steps": 128,
+        "batch_size": 512,
+        "n_epochs": 10,
+        "learning_rate": 3e-4,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+        "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0},
+    },
+    "sac": {
+        "envs": 8,
+        "learning_rate": 3e-4,
+        "buffer_size": 300_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "learning_starts": 2000,
+        "policy_kwargs": {"net_arch": [64, 64]},
+    },
+    "td3": {
+        "envs": 8,
+        "learning_rate": 1e-3,
+        "buffer_size": 300_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "learning_starts": 2000,
+        "action_noise_sigma": 0.1,
+        "policy_kwargs": {"net_arch": [64, 64]},
+    },
+}
+
+
+# --------------------------------------------------------------------------- actor export
+
+
+def _linears(modules: Any) -> list[Any]:
+    import torch.nn as nn
+
+    out = []
+    for m in modules:
+        if isinstance(m, nn.Linear):
+            out.append(m)
+        elif isinstance(m, (nn.Tanh, nn.Identity, nn.Flatten)):
+            continue
+        else:
+            raise ValueError(f"cannot export a {type(m).__name__} layer: the exported MLP has tanh hidden layers only")
+    return out
+
+
+def actor_layers(model: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
+    """The deterministic actor of an SB3 PPO/SAC/TD3 model as ``(W (out, in), b)`` per layer
+    (tanh between them) and whether a tanh squashes the output (SAC, TD3) or not (PPO's Gaussian
+    mean, clipped to [-1, 1] by SB3 and by the env alike)."""
+    import torch.nn as nn
+    from stable_baselines3 import PPO, SAC, TD3
+
+    if isinstance(model, PPO):
+        if model.policy.use_sde:
+            raise ValueError("PPO with gSDE: its deterministic action is not the mean alone")
+        lin = _linears(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
+        squashed = False
+    elif isinstance(model, SAC):
+        if model.actor.use_sde:
+            raise ValueError("SAC with gSDE is not exported")
+        lin = _linears(model.actor.latent_pi) + [model.actor.mu]
+        squashed = True
+    elif isinstance(model, TD3):
+        mods = list(model.actor.mu)
+        if not isinstance(mods[-1], nn.Tanh):
+            raise ValueError("a TD3 actor that does not end in tanh")
+        lin = _linears(mods[:-1])
+        squashed = True
+    else:
+        raise ValueError(f"cannot export a {type(model).__name__}")
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    for owner in (model.policy, getattr(model, "actor", None)):
+        fe = getattr(owner, "features_extractor", None)
+        if fe is not None and not isinstance(fe, FlattenExtractor):
+            raise ValueError(f"cannot export a {type(fe).__name__}: only the flat observation extractor is exported")
+    layers = [(m.weight.detach().cpu().numpy().astype(np.float32), m.bias.detach().cpu().numpy().astype(np.float32)) for m in lin]
+    return layers, squashed
+
+
+def actor_net(model: Any) -> Net:
+    """The actor as the project's :class:`~halfcar_gym.policy.Net`: ``tanh(z) = bipolar(2z)``, so
+    every layer that a tanh follows has its weights and bias doubled (exact in float32)."""
+    layers, squashed = actor_layers(model)
+    sizes = [layers[0][0].shape[1]] + [w.shape[0] for w, _ in layers]
+    params = []
+    for k, (w, b) in enumerate(layers):
+        last = k + 1 == len(layers)
+        s = np.float32(2.0) if (not last or squashed) else np.float32(1.0)
+        params += [(w * s).ravel(), b * s]
+    net = Net.plain(sizes, BIPOLAR if squashed else LINEAR, np.concatenate(params).astype(np.float32), [0, 1])
+    return net
+
+
+def policy_file(model: Any, algo: str, cfg: dict[str, Any], obs_names: Sequence[str], obs_scales: Sequence[float],
+                seed: int, heldout_j: float, scores: Sequence[Score] = ()) -> PolicyFile:
+    """The ``policy.bin`` of a trained SB3 model for the env config ``cfg``."""
+    return PolicyFile(
+        name=f"{algo}@{cfg['control']['mode']} (sb3, {actor_net(model).describe()})",
+        observation=cfg["observation"],
+        mode=cfg["control"]["mode"],
+        obs_names=list(obs_names),
+        obs_scales=[float(s) for s in obs_scales],
+        nets=[actor_net(model)],
+        config_json=json.dumps(cfg),
+        trained_by=f"sb3/{algo}",
+        seed=int(seed),
+        heldout_j=float(heldout_j),
+        scores=list(scores),
+    )
+
+
+# --------------------------------------------------------------------------- training
+
+
+def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
+    import torch.nn as nn
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    import torch
+
+    kw = {k: v for k, v in hp.items() if k not in LOCAL_KEYS}
+    kw["policy_kwargs"] = {**kw.get("policy_kwargs", {}), "activation_fn": nn.Tanh}
+    if algo == "ppo":
+        model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kw)
+        out = model.policy.action_net
+    elif algo == "sac":
+        model = SAC("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kw)
+        out = model.actor.mu
+    else:
+        sigma = hp.get("action_noise_sigma", 0.1)
+        noise = NormalActionNoise(np.zeros(2), sigma * np.ones(2))
+        model = TD3("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, action_noise=noise, **kw)
+        out = [m for m in model.actor.mu if isinstance(m, nn.Linear)][-1]
+    if hp.get("start_passive"):
+        # the actor's output layer at zero: the untrained policy is the passive car (a = 0), not
+        # a random fixed force pattern that scores J̄ 2-4
+        with torch.no_grad():
+            out.weight.zero_()
+            out.bias.zero_()
+        if algo == "td3":
+            model.actor_target.load_state_dict(model.actor.state_dict())
+    return model
+
+
+#: Hyperparameters of :data:`HYPERPARAMETERS` that the driver reads itself (not SB3's).
+LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive")
+
+
+class HeldOut:
+    """The run's held-out roads: ``cars`` cars from ``heldout_seed(seed)``, the full episode."""
+
+    def __init__(self, cfg: dict[str, Any], cars: int, seed: int) -> None:
+        from .env import HalfCarVectorEnv
+
+        self.env = HalfCarVectorEnv(cars, config=cfg)
+        self.seed = heldout_seed(seed)
+
+    def j(self, act: Any) -> float:
+        return mean_in_order(run_episode(self.env, act, self.seed))
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    t = [r["wall_s"] / 60 for r in curve]
+    s = [r["env_steps"] / 1e6 for r in curve]
+    j = [r["heldout_j"] for r in curve]
+    for ax, x, lab in [(axes[0], t, "wall time (min)"), (axes[1], s, "env steps (millions of car-steps)")]:
+        ax.plot(x, j, marker="o", ms=3, label=f"{algo.upper()} (deterministic actor)")
+        ax.axhline(passive, color="0.3", ls="--", lw=1, label="passive car")
+        ax.set_xlabel(lab)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("held-out J̄ (1 = linear passive car)")
+    finite = [v for v in j if np.isfinite(v) and v < DIVERGED_J] + [passive]
+    axes[0].set_ylim(0.5, min(max(finite) * 1.1, 3.0))
+    axes[1].legend(loc="upper right")
+    fig.suptitle(f"halfcar RL: {algo.upper()} learning curve on held-out roads")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def train(
+    algo: str,
+    minutes: float,
+    out: Path,
+    config_file: str | None = None,
+    sets: Sequence[str] = (),
+    seed: int = 0,
+    envs: int | None = None,
+    eval_every: float = 30.0,
+    heldout_cars: int = 64,
+    overrides: dict[str, Any] | None = None,
+    threads: int | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Trains ``algo`` for ``minutes`` of wall time and writes the run into ``out``; returns
+    ``results.json``'s content."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from ._server import find_train_binary
+    from .sb3 import HalfCarVecEnv
+
+    if algo not in ALGOS:
+        raise ValueError(f"--algo {algo!r} is out of range: one of {', '.join(ALGOS)}")
+    if not (minutes > 0):
+        raise ValueError(f"--minutes {minutes} is out of range: > 0")
+    if threads:
+        torch.set_num_threads(threads)
+    cfg = effective_config(config_file, [*DEFAULT_SETS, *sets])
+    hp = json.loads(json.dumps(HYPERPARAMETERS[algo]))
+    hp.update(overrides or {})
+    n_envs = int(envs or hp["envs"])
+    out.mkdir(parents=True, exist_ok=True)
+    venv = VecMonitor(HalfCarVecEnv(num_envs=n_envs, config=cfg))
+    venv.seed(seed)
+    held = HeldOut(cfg, heldout_cars, seed)
+    obs_names, obs_scales = held.env.obs_names, held.env.obs_scales
+    passive = held.j(lambda o: np.zeros((o.shape[0], 2), np.float32))
+    model = make_model(algo, venv, seed, hp)
+    curve: list[dict[str, float]] = []
+    t0 = time.monotonic()
+    deadline = t0 + 60.0 * minutes
+
+    def evaluate() -> float:
+        pol = policy_file(model, algo, cfg, obs_names, obs_scales, seed, float("nan")).policy()
+        pol.adapt_to(obs_scales)
+        return held.j(pol.act)
+
+    class Clock(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_eval = t0 + eval_every
+            self.eval_time = 0.0
+
+        def _on_step(self) -> bool:
+            now = time.monotonic()
+            if now >= self.next_eval or now >= deadline:
+                e0 = time.monotonic()
+                j = evaluate()
+                self.eval_time += time.monotonic() - e0
+                row = {"wall_s": now - t0, "env_steps": float(self.num_timesteps), "heldout_j": j}
+                curve.append(row)
+                if not quiet:
+                    print(
+                        f"[{algo}] {row['wall_s']:7.1f} s  {self.num_timesteps / 1e6:7.3f} M steps  "
+                        f"held-out J̄ {j:.4f}  (passive {passive:.4f})",
+                        flush=True,
+                    )
+                self.next_eval = time.monotonic() + eval_every
+            return now < deadline
+
+    clock = Clock()
+    # the untrained actor first: the curve starts where learning starts
+    curve.append({"wall_s": 0.0, "env_steps": 0.0, "heldout_j": evaluate()})
+    t0 = time.monotonic()
+    deadline = t0 + 60.0 * minutes
+    clock.next_eval = t0 + eval_every
+    try:
+        model.learn(total_timesteps=10**12, callback=clock)
+        wall = time.monotonic() - t0
+        final = curve[-1]["heldout_j"] if curve else evaluate()
+        steps = int(model.num_timesteps)
+        pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final, [Score("passive", cfg["observation"], passive)])
+        pf.save(out / "policy.bin")
+        model.save(out / "model.zip")
+    finally:
+        venv.close()
+        held.close()
+    with open(out / "curve.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["wall_s", "env_steps", "heldout_j"])
+        w.writeheader()
+        w.writerows(curve)
+    _plot(curve, passive, algo, out / "learning_curve.png")
+    results: dict[str, Any] = {
+        "algo": algo,
+        "minutes": minutes,
+        "wall_s": wall,
+        "eval_s": clock.eval_time,
+        "env_steps": steps,
+        "envs": n_envs,
+        "seed": seed,
+        "heldout_cars": heldout_cars,
+        "heldout_seed": heldout_seed(seed),
+        "heldout_j": final,
+        "best_heldout_j": min((r["heldout_j"] for r in curve), default=final),
+        "passive_j": passive,
+        "hyperparameters": {k: v for k, v in hp.items()},
+        "config": cfg,
+    }
+    train_bin = find_train_binary()
+    if train_bin:
+        # the same number from the Rust evaluator, on the exported file
+        args = [train_bin, "evaluate", "--policy", str(out / "policy.bin")]
+        args += ["--config", str(config_file)] if config_file else []
+        for s_ in (*DEFAULT_SETS, *sets):
+            args += ["--set", s_]
+        args += ["--cars", str(heldout_cars), "--seed", str(heldout_seed(seed)), "--json"]
+        p = subprocess.run(args, capture_output=True, text=True, timeout=600)
+        if p.returncode == 0:
+            results["rust_evaluate_j"] = json.loads(p.stdout)["J"]
+        else:
+            results["rust_evaluate_error"] = p.stderr.strip()
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m halfcar_gym.rl", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--algo", required=True, choices=ALGOS)
+    ap.add_argument("--minutes", type=float, default=10.0, help="wall-clock training budget (default 10)")
+    ap.add_argument("--config", help="TOML config file")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="config override (TOML value), repeatable; applied after the RL defaults")
+    ap.add_argument("--seed", type=int, default=0, help="run seed: SB3's and the held-out roads'")
+    ap.add_argument("--envs", type=int, help="cars stepped together (default per algorithm)")
+    ap.add_argument("--eval-every", type=float, default=30.0, help="seconds between held-out evaluations")
+    ap.add_argument("--heldout-cars", type=int, default=64)
+    ap.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    ap.add_argument("--hp", action="append", default=[], metavar="KEY=JSON",
+                    help="override a hyperparameter, e.g. --hp learning_rate=1e-3 (repeatable)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("-q", "--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    over = {}
+    for kv in a.hp:
+        k, _, v = kv.partition("=")
+        over[k] = json.loads(v)
+    r = train(a.algo, a.minutes, a.out, a.config, a.set, a.seed, a.envs, a.eval_every, a.heldout_cars, over,
+              a.threads, a.quiet)
+    print(json.dumps({k: r[k] for k in ("algo", "heldout_j", "passive_j", "env_steps", "wall_s")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""``halfcar_gym.rl``: SB3 actors exported to the project's MLP act as SB3's deterministic policy,
+and a short run of the driver writes a policy file the Rust tools score to the same J̄."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from halfcar_gym import rl
+from halfcar_gym._server import find_train_binary
+from halfcar_gym.policy import NetPolicy, PolicyFile
+from halfcar_gym.sb3 import HalfCarVecEnv
+
+CONFIG = {"sim": {"duration": 1.0, "warmup": 0.0, "substeps": 10}}
+
+
+@pytest.mark.parametrize("algo", rl.ALGOS)
+def test_exported_actor_acts_as_sb3_deterministic(algo: str) -> None:
+    """Bound: the exported network is SB3's with tanh(z) = bipolar(2z) (doubling exact in float32);
+    the two differ by the sigmoid's float32 arithmetic (the Rust fast_exp is within 2e-7
+    relative of e^x, torch's tanh is another float32 routine) and the order of float32 sums,
+    amplified at most by the output layer's weights: 1e-5 on actions in [-1, 1] holds with room
+    (measured 1.2e-6 with weights tripled so that the layers saturate)."""
+    venv = HalfCarVecEnv(num_envs=4, config=CONFIG)
+    try:
+        model = rl.make_model(algo, venv, 0, rl.HYPERPARAMETERS[algo])
+        with torch.no_grad():
+            for p in model.policy.parameters():
+                p.mul_(3.0)
+            if algo == "ppo":  # its output layer starts at 0.01 of the others' scale
+                model.policy.action_net.weight.mul_(100.0)
+        rng = np.random.default_rng(1)
+        obs = rng.normal(0.0, 3.0, (20_000, venv.observation_space.shape[0])).astype(np.float32)
+        want, _ = model.predict(obs, deterministic=True)
+        got = NetPolicy([rl.actor_net(model)]).act(obs)
+        d = np.abs(got - np.clip(want, -1.0, 1.0))
+        assert d.max() <= 1e-5, d.max()
+        assert np.std(got) > 0.1, "the actor is not trivial"
+    finally:
+        venv.close()
+
+
+def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path) -> None:
+    sets = ["sim.duration=2.0", "sim.warmup=0.5"]
+    out = tmp_path / "ppo"
+    r = rl.train("ppo", 0.1, out, sets=sets, heldout_cars=8, eval_every=2.0, envs=8, quiet=True,
+                 overrides={"n_steps": 32, "batch_size": 128})
+    for f in ("policy.bin", "policy.json", "curve.csv", "learning_curve.png", "results.json", "model.zip"):
+        assert (out / f).is_file(), f
+    res = json.loads((out / "results.json").read_text())
+    assert res["env_steps"] > 0 and len((out / "curve.csv").read_text().splitlines()) >= 3
+    pf = PolicyFile.read(out / "policy.bin")
+    assert pf.trained_by == "sb3/ppo" and pf.observation == "sensors" and pf.mode == "active"
+    assert pf.nets[0].layers == [9, 64, 64, 2]
+    train = find_train_binary()
+    if train is None:
+        pytest.skip("halfcar-train is not built (cargo build -p halfcar-trainer)")
+    # the Rust evaluator on the exported file, on the run's held-out roads: the same J̄ to the bit
+    assert r["rust_evaluate_j"] == r["heldout_j"], (r.get("rust_evaluate_j"), r.get("rust_evaluate_error"))
+    common = ["--set", "sim.duration=2.0", "--set", "sim.warmup=0.5", "--set", "sim.substeps=10"]
+    rep = tmp_path / "report"
+    subprocess.run(
+        [train, "report", "--policy", str(out / "policy.bin"), *common, "--cars", "2", "--trace-cars", "1",
+         "--out", str(rep), "-q"],
+        check=True, capture_output=True, timeout=600,
+    )
+    assert (rep / "table1.md").is_file() and (rep / "fig05_body_acc.png").is_file()
+    subprocess.run(
+        [train, "benchmark", "--policies", f"passive,{out / 'policy.bin'}", "--roads", "C", "--speeds", "20",
+         "--seeds", "2", *common, "--out", str(tmp_path / "bench")],
+        check=True, capture_output=True, timeout=600,
+    )
+    rows = (tmp_path / "bench" / "results.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[2].startswith(str(out / "policy.bin")), rows[:3]
+
+
+def test_bad_arguments_name_the_option(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--algo 'a2c' is out of range"):
+        rl.train("a2c", 1.0, tmp_path)
+    with pytest.raises(ValueError, match="--minutes 0 is out of range"):
+        rl.train("ppo", 0, tmp_path)

@@ -35,11 +35,6 @@
 //! episode had left: its return is worse than that of any car that survives the episode with a
 //! mean J below 100 (100 times the passive car's), so that no agent is paid to crash — rewards
 //! are negative, and without the penalty the steps a crash skips would be a gain.
-//! `cost.reward = "relative"` makes the reward `J_passive(t) − J(t)`: the improvement over a
-//! passive twin of each car, stepped in the same call on the same road (its own batch of the
-//! same streams, so twice the physics; a car whose episode ends ends its twin's). The penalty of
-//! a divergence stays in it. `cost.reward_scale` multiplies the reward last. Neither changes the
-//! observations, flags or metrics.
 //!
 //! ## Starting state
 //! Road drawn from its stationary distribution, car at rest in static equilibrium on it.
@@ -57,7 +52,7 @@
 //! * v1: MODEL.md §10: unilateral tyre and bump stops (defaults), road sources, events and speed
 //!   profiles, the transient metrics; divergence measured from the road under the car.
 //! * v2: the terminating step of a diverged car pays [`DIVERGED_COST`] per control period left
-//!   (before: its own, often non-finite, −J); `cost.reward` and `cost.reward_scale`.
+//!   (before: its own, often non-finite, −J).
 
 // Index loops over structure-of-arrays lanes are the vectorised form; iterator rewrites would not be clearer.
 #![allow(clippy::needless_range_loop)]
@@ -68,7 +63,7 @@ use crate::metrics::{WkFilter, METRIC_NAMES};
 use crate::model::{
     derivatives, fast_max, rk4_combine, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES,
 };
-use crate::params::{Config, ControlMode, ObservationPreset, RearRoad, RewardKind, RoadSource};
+use crate::params::{Config, ControlMode, ObservationPreset, RearRoad, RoadSource};
 use crate::rng;
 use crate::road::{history_len, rear_delay_steps, rng_start, start, Course, RoadFilter};
 use crate::team::Team;
@@ -539,19 +534,6 @@ pub struct BatchEnv {
     tiles: Vec<Tile>,
     pos: usize,
     is_reset: bool,
-    twin: Option<Box<Twin>>,
-}
-
-/// The passive twins of `cost.reward = "relative"`: a passive batch of the same cars on the same
-/// streams, stepped beside the env, with its output buffers.
-#[derive(Clone, Debug)]
-struct Twin {
-    env: BatchEnv,
-    obs: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<u8>,
-    truncated: Vec<u8>,
-    zeros: Vec<f32>,
 }
 
 /// Observation channel names and their passive RMS scales for a preset.
@@ -684,26 +666,7 @@ impl BatchEnv {
             metric_names: METRIC_NAMES.iter().map(|s| s.to_string()).collect(),
         };
         let tiles = vec![Tile::new(hist_len); num_envs.div_ceil(LANES)];
-        let twin = match config.cost.reward {
-            RewardKind::Absolute => None,
-            RewardKind::Relative => {
-                let mut c = config.clone();
-                c.control.mode = ControlMode::Passive;
-                c.cost.reward = RewardKind::Absolute;
-                c.cost.reward_scale = 1.0;
-                let env = BatchEnv::new(c, num_envs)?;
-                let od = env.spec.obs_dim;
-                Some(Box::new(Twin {
-                    env,
-                    obs: vec![0.0; num_envs * od],
-                    rewards: vec![0.0; num_envs],
-                    terminated: vec![0; num_envs],
-                    truncated: vec![0; num_envs],
-                    zeros: vec![0.0; num_envs * 2],
-                }))
-            }
-        };
-        Ok(Self { config, spec, reference, d, tiles, pos: 0, is_reset: false, twin })
+        Ok(Self { config, spec, reference, d, tiles, pos: 0, is_reset: false })
     }
 
     /// The configuration.
@@ -776,39 +739,7 @@ impl BatchEnv {
             );
         }
         self.is_reset = true;
-        if let Some(tw) = self.twin.as_mut() {
-            tw.env.reset_streams(seed, stream_of, &mut tw.obs)?;
-        }
         Ok(())
-    }
-
-    /// `cost.reward = "relative"` and `reward_scale`: the step's rewards `−J` become
-    /// `J_twin − J` (the passive twin stepped here on the same streams), then scaled. A car
-    /// whose episode ended ends its twin's too, so both restart together on the same road.
-    fn shape_rewards(&mut self, rewards: &mut [f32], terminated: &[u8], truncated: &[u8]) -> Result<(), EnvError> {
-        if let Some(tw) = self.twin.as_mut() {
-            let Twin { env, obs, rewards: tr, terminated: tt, truncated: tu, zeros } = tw.as_mut();
-            env.step(zeros, StepBuffers { obs, rewards: tr, terminated: tt, truncated: tu })?;
-            for (i, (r, t)) in rewards.iter_mut().zip(tr.iter()).enumerate() {
-                *r -= *t;
-                if (terminated[i] | truncated[i]) != 0 && (tt[i] | tu[i]) == 0 {
-                    env.end_episode(i);
-                }
-            }
-        }
-        let scale = self.config.cost.reward_scale;
-        if scale != 1.0 {
-            for r in rewards.iter_mut() {
-                *r = (*r as f64 * scale) as f32;
-            }
-        }
-        Ok(())
-    }
-
-    /// Ends car `i`'s episode now: its next step starts a new one (a relative reward's twin
-    /// follows its car so).
-    fn end_episode(&mut self, i: usize) {
-        self.tiles[i / LANES].pending[i % LANES] = true;
     }
 }
 
@@ -1191,14 +1122,13 @@ impl VecEnv for BatchEnv {
         let od = self.spec.obs_dim;
         let (d, cfg, pos) = (&self.d, &self.config, self.pos);
         let n = self.spec.num_envs;
-        let StepBuffers { obs, rewards, terminated, truncated } = out;
         if n <= CHUNK_CARS {
             let chunk = ChunkOut {
                 actions,
-                obs: &mut *obs,
-                rewards: &mut *rewards,
-                terminated: &mut *terminated,
-                truncated: &mut *truncated,
+                obs: out.obs,
+                rewards: out.rewards,
+                terminated: out.terminated,
+                truncated: out.truncated,
             };
             Self::step_chunk(&mut self.tiles, chunk, d, cfg, od, pos);
         } else {
@@ -1206,10 +1136,10 @@ impl VecEnv for BatchEnv {
                 .tiles
                 .chunks_mut(TILES_PER_CHUNK)
                 .zip(actions.chunks(CHUNK_CARS * 2))
-                .zip(obs.chunks_mut(CHUNK_CARS * od))
-                .zip(rewards.chunks_mut(CHUNK_CARS))
-                .zip(terminated.chunks_mut(CHUNK_CARS))
-                .zip(truncated.chunks_mut(CHUNK_CARS))
+                .zip(out.obs.chunks_mut(CHUNK_CARS * od))
+                .zip(out.rewards.chunks_mut(CHUNK_CARS))
+                .zip(out.terminated.chunks_mut(CHUNK_CARS))
+                .zip(out.truncated.chunks_mut(CHUNK_CARS))
                 .map(|(((((tiles, actions), obs), rewards), terminated), truncated)| {
                     (tiles, ChunkOut { actions, obs, rewards, terminated, truncated })
                 })
@@ -1229,9 +1159,6 @@ impl VecEnv for BatchEnv {
             }
         }
         self.pos = (self.pos + self.d.kernel.substeps) % self.d.kernel.hist_len;
-        if self.twin.is_some() || self.config.cost.reward_scale != 1.0 {
-            self.shape_rewards(rewards, terminated, truncated)?;
-        }
         Ok(())
     }
 

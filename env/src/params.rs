@@ -571,36 +571,19 @@ impl Default for ControlParams {
     }
 }
 
-/// Cost weights ρ1..ρ5 of paper Eq. 8 (MODEL.md §6) and what the step reward is made of.
+/// Cost weights ρ1..ρ5 of paper Eq. 8 (MODEL.md §6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CostParams {
     /// ρ for body acceleration, pitch acceleration, passenger acceleration, suspension travel and
     /// dynamic tyre load; each channel is normalised by its passive mean square.
     pub weights: [f64; 5],
-    /// The step reward: `absolute` (default) `−J(t)`, or `relative` `J_passive(t) − J(t)`, the
-    /// improvement over a passive twin car driven on the same road in the same batch (the
-    /// road's variance taken out of the reward; the batch steps twice the cars).
-    pub reward: RewardKind,
-    /// Factor on every step reward (after `reward`), in (0, 1e6]. Metrics and J are unscaled.
-    pub reward_scale: f64,
 }
 
 impl Default for CostParams {
     fn default() -> Self {
-        Self { weights: [0.2; 5], reward: RewardKind::Absolute, reward_scale: 1.0 }
+        Self { weights: [0.2; 5] }
     }
-}
-
-/// What the step reward measures ([`CostParams::reward`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum RewardKind {
-    /// `−J(t)`.
-    #[default]
-    Absolute,
-    /// `J_passive(t) − J(t)` against a passive twin on the same road.
-    Relative,
 }
 
 /// Which observations a car reports (each channel scaled by its passive RMS).
@@ -1057,7 +1040,6 @@ impl Config {
         for (i, w) in self.cost.weights.iter().enumerate() {
             range(&format!("cost.weights[{i}]"), *w, 0.0, 1e6, false, "a finite number >= 0 and <= 1e6")?;
         }
-        range("cost.reward_scale", self.cost.reward_scale, 0.0, 1e6, true, "a finite number > 0 and <= 1e6")?;
         if self.cost.weights.iter().sum::<f64>() <= 0.0 {
             return Err(ConfigError::OutOfRange {
                 key: "cost.weights".into(),

@@ -73,6 +73,7 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "train_freq": 1,
         "gradient_steps": 1,
         "learning_starts": 2000,
+        "start_passive": True,
         "policy_kwargs": {"net_arch": [64, 64]},
     },
     "td3": {
@@ -86,6 +87,7 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "gradient_steps": 1,
         "learning_starts": 2000,
         "action_noise_sigma": 0.1,
+        "start_passive": True,
         "policy_kwargs": {"net_arch": [64, 64]},
     },
 }
@@ -186,7 +188,8 @@ def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
     import torch
 
     kw = {k: v for k, v in hp.items() if k not in LOCAL_KEYS}
-    kw["policy_kwargs"] = {**kw.get("policy_kwargs", {}), "activation_fn": nn.Tanh}
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[hp.get("activation", "tanh")]
+    kw["policy_kwargs"] = {**kw.get("policy_kwargs", {}), "activation_fn": act}
     if algo == "ppo":
         model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kw)
         out = model.policy.action_net
@@ -210,7 +213,7 @@ def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
 
 
 #: Hyperparameters of :data:`HYPERPARAMETERS` that the driver reads itself (not SB3's).
-LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive")
+LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive", "activation")
 
 
 class HeldOut:
@@ -298,7 +301,12 @@ def train(
     t0 = time.monotonic()
     deadline = t0 + 60.0 * minutes
 
+    exportable = hp.get("activation", "tanh") == "tanh"
+
     def evaluate() -> float:
+        if not exportable:
+            # SB3's own deterministic actor (a ReLU network has no policy.bin form)
+            return held.j(lambda o: np.clip(model.predict(o, deterministic=True)[0], -1, 1).astype(np.float32))
         pol = policy_file(model, algo, cfg, obs_names, obs_scales, seed, float("nan")).policy()
         pol.adapt_to(obs_scales)
         return held.j(pol.act)
@@ -337,8 +345,10 @@ def train(
         wall = time.monotonic() - t0
         final = curve[-1]["heldout_j"] if curve else evaluate()
         steps = int(model.num_timesteps)
-        pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final, [Score("passive", cfg["observation"], passive)])
-        pf.save(out / "policy.bin")
+        if exportable:
+            pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final,
+                             [Score("passive", cfg["observation"], passive)])
+            pf.save(out / "policy.bin")
         model.save(out / "model.zip")
     finally:
         venv.close()
@@ -365,7 +375,7 @@ def train(
         "config": cfg,
     }
     train_bin = find_train_binary()
-    if train_bin:
+    if train_bin and exportable:
         # the same number from the Rust evaluator, on the exported file
         args = [train_bin, "evaluate", "--policy", str(out / "policy.bin")]
         args += ["--config", str(config_file)] if config_file else []

@@ -21,19 +21,26 @@ CONFIG = {"sim": {"duration": 1.0, "warmup": 0.0, "substeps": 10}}
 
 @pytest.mark.parametrize("algo", rl.ALGOS)
 def test_exported_actor_acts_as_sb3_deterministic(algo: str) -> None:
-    """Bound: the exported network is SB3's with tanh(z) = bipolar(2z) (doubling exact in float32);
-    the two differ by the sigmoid's float32 arithmetic (the Rust fast_exp is within 2e-7
-    relative of e^x, torch's tanh is another float32 routine) and the order of float32 sums,
-    amplified at most by the output layer's weights: 1e-5 on actions in [-1, 1] holds with room
-    (measured 1.2e-6 with weights tripled so that the layers saturate)."""
+    """Bound: the exported network is SB3's with tanh(z) = bipolar(2z) (doubling exact in float32)
+    and ReLU copied; the two differ by the sigmoid's float32 arithmetic (the Rust fast_exp is
+    within 2e-7 relative of e^x, torch's tanh is another float32 routine) and by the order of
+    float32 sums (torch's matrix kernels block and vectorise them), amplified by the weights of
+    the layers after: 1e-5 on actions in [-1, 1] (measured: 3.8e-6 for PPO's saturated tanh
+    network, 5e-7 / 7e-7 for SAC's 256-256 and TD3's 400-300 ReLU actors)."""
     venv = HalfCarVecEnv(num_envs=4, config=CONFIG)
     try:
         model = rl.make_model(algo, venv, 0, rl.HYPERPARAMETERS[algo])
         with torch.no_grad():
-            for p in model.policy.parameters():
-                p.mul_(3.0)
-            if algo == "ppo":  # its output layer starts at 0.01 of the others' scale
+            # tanh layers driven into saturation (PPO: weights tripled, its output layer, which
+            # starts at 0.01 of the others' scale, by 100 more); ReLU actors as initialised with
+            # a tenfold output layer, so that the actions spread over [-1, 1]
+            if algo == "ppo":
+                for p in model.policy.parameters():
+                    p.mul_(3.0)
                 model.policy.action_net.weight.mul_(100.0)
+            else:
+                mu = model.actor.mu if algo == "sac" else list(model.actor.mu)[-2]
+                mu.weight.mul_(10.0)
         rng = np.random.default_rng(1)
         obs = rng.normal(0.0, 3.0, (20_000, venv.observation_space.shape[0])).astype(np.float32)
         want, _ = model.predict(obs, deterministic=True)
@@ -45,23 +52,28 @@ def test_exported_actor_acts_as_sb3_deterministic(algo: str) -> None:
         venv.close()
 
 
-def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path) -> None:
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path, algo: str) -> None:
     sets = ["sim.duration=2.0", "sim.warmup=0.5"]
-    out = tmp_path / "ppo"
-    r = rl.train("ppo", 0.1, out, sets=sets, heldout_cars=8, eval_every=2.0, envs=8, quiet=True,
-                 overrides={"n_steps": 32, "batch_size": 128})
+    out = tmp_path / algo
+    small = {"n_steps": 32, "batch_size": 128} if algo == "ppo" else {"learning_starts": 50}
+    r = rl.train(algo, 0.1, out, sets=sets, heldout_cars=8, eval_every=2.0, envs=8, quiet=True, overrides=small)
     for f in ("policy.bin", "policy.json", "curve.csv", "learning_curve.png", "results.json", "model.zip"):
         assert (out / f).is_file(), f
     res = json.loads((out / "results.json").read_text())
     assert res["env_steps"] > 0 and len((out / "curve.csv").read_text().splitlines()) >= 3
     pf = PolicyFile.read(out / "policy.bin")
-    assert pf.trained_by == "sb3/ppo" and pf.observation == "sensors" and pf.mode == "active"
-    assert pf.nets[0].layers == [9, 64, 64, 2]
+    assert pf.trained_by == f"sb3/{algo}" and pf.observation == "sensors" and pf.mode == "active"
+    hidden = rl.HYPERPARAMETERS[algo]["policy_kwargs"]["net_arch"]
+    assert pf.nets[0].layers == [9, *hidden, 2]
+    assert pf.nets[0].hidden == ("relu" if algo == "sac" else "bipolar")
     train = find_train_binary()
     if train is None:
         pytest.skip("halfcar-train is not built (cargo build -p halfcar-trainer)")
     # the Rust evaluator on the exported file, on the run's held-out roads: the same J̄ to the bit
     assert r["rust_evaluate_j"] == r["heldout_j"], (r.get("rust_evaluate_j"), r.get("rust_evaluate_error"))
+    if algo != "ppo":
+        return
     common = ["--set", "sim.duration=2.0", "--set", "sim.warmup=0.5", "--set", "sim.substeps=10"]
     rep = tmp_path / "report"
     subprocess.run(

@@ -81,6 +81,7 @@ fn act(a: Activation, s: f64) -> f64 {
     match a {
         Activation::Bipolar => 2.0 / (1.0 + (-s).exp()) - 1.0,
         Activation::Linear => s,
+        Activation::Relu => s.max(0.0),
     }
 }
 
@@ -88,6 +89,7 @@ fn dact(a: Activation, y: f64) -> f64 {
     match a {
         Activation::Bipolar => 0.5 * (1.0 - y * y),
         Activation::Linear => 1.0,
+        Activation::Relu => (y > 0.0) as u8 as f64,
     }
 }
 

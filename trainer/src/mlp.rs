@@ -3,8 +3,10 @@
 //!
 //! Parameters are one flat vector, layer by layer: the weight matrix `W` (outputs × inputs,
 //! row-major: `W[j * inputs + i]`) followed by the bias vector. Hidden layers use the paper's
-//! Eq. 9, `y = 2/(1+e^−x) − 1` (= tanh(x/2)); the output layer is bipolar (GA networks: the action
-//! is already in [−1, 1]) or linear (backprop networks, MATLAB's `purelin`).
+//! Eq. 9, `y = 2/(1+e^−x) − 1` (= tanh(x/2)), or ReLU (SAC/TD3 actors exported from
+//! stable-baselines3); the output layer is bipolar (GA networks: the action is already in
+//! [−1, 1]; a tanh-squashed RL actor with its last layer doubled) or linear (backprop networks,
+//! MATLAB's `purelin`; PPO's Gaussian mean).
 //!
 //! The forward pass works on tiles of [`TILE`] cars in structure-of-arrays form, so every neuron's
 //! multiply-add and the sigmoid (a branch-free `exp`) vectorise across cars. Each car's output is
@@ -27,6 +29,19 @@ pub enum Activation {
     Bipolar,
     /// Identity (MATLAB `purelin`).
     Linear,
+    /// `max(x, 0)` (+0 for x ≤ 0 and NaN): the hidden layers of stable-baselines3's SAC and TD3
+    /// actors (`python -m halfcar_gym.rl`).
+    Relu,
+}
+
+/// `max(x, 0)` with +0 for every x ≤ 0 (and NaN), one compare-and-select.
+#[inline(always)]
+pub fn relu(x: f32) -> f32 {
+    if x > 0.0 {
+        x
+    } else {
+        0.0
+    }
 }
 
 /// Branch-free `e^x` for f32, relative error < 2e-7 on [−87, 87] (inputs are clamped there).
@@ -144,6 +159,7 @@ impl Mlp {
                 *o = match act {
                     Activation::Bipolar => bipolar(s),
                     Activation::Linear => s,
+                    Activation::Relu => relu(s),
                 };
             }
             a = out;
@@ -190,6 +206,10 @@ fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
         if act == Activation::Bipolar {
             for v in out.as_flattened_mut() {
                 *v = bipolar(*v);
+            }
+        } else if act == Activation::Relu {
+            for v in out.as_flattened_mut() {
+                *v = relu(*v);
             }
         }
         std::mem::swap(&mut s.a, &mut s.b);

@@ -86,8 +86,17 @@ def bipolar(x: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------- network shapes
 
-BIPOLAR, LINEAR = "bipolar", "linear"
-_ACTIVATIONS = (BIPOLAR, LINEAR)
+BIPOLAR, LINEAR, RELU = "bipolar", "linear", "relu"
+_ACTIVATIONS = (BIPOLAR, LINEAR, RELU)  # the Rust enum Activation, in order
+
+
+def _activate(act: str, acc: np.ndarray) -> np.ndarray:
+    """The layer's transfer function as ``mlp.rs`` computes it (ReLU: +0 for every x <= 0)."""
+    if act == BIPOLAR:
+        return bipolar(acc)
+    if act == RELU:
+        return np.where(acc > _F32(0.0), acc, _F32(0.0)).astype(_F32)
+    return acc
 
 
 def num_params(layers: Sequence[int]) -> int:
@@ -231,7 +240,7 @@ def _forward(
         np.multiply(w, a[:, None, :], out=terms[1:])
         acc = np.add.reduce(terms, axis=0, dtype=_F32)
         act = output if l + 1 == nl else hidden
-        a = bipolar(acc) if act == BIPOLAR else acc
+        a = _activate(act, acc)
     return a
 
 
@@ -246,7 +255,7 @@ def forward_loop(
         for i in range(layers[l]):
             acc = acc + w[i] * a[i][None, :]
         act = output if l + 1 == nl else hidden
-        a = bipolar(acc) if act == BIPOLAR else acc
+        a = _activate(act, acc)
     return a
 
 

@@ -21,9 +21,9 @@ held-out J̄ per evaluation), ``learning_curve.png``, ``results.json`` (algorith
 final J̄, the passive car's J̄ on the same roads, ``halfcar-train evaluate``'s J̄ of the exported
 file when the binary is built) and SB3's ``model.zip``.
 
-Hyperparameters (:data:`HYPERPARAMETERS`) start from the stable-baselines3 / rl-baselines3-zoo
-defaults for continuous control and were changed only where a measurement on this env said so;
-README's RL section lists what was tried.
+Hyperparameters (:data:`HYPERPARAMETERS`): PPO's are the rl-baselines3-zoo continuous-control
+defaults with 32 cars and a smaller initial action noise; SAC's and TD3's are stable-baselines3's
+own defaults, which beat every variant tried (README's RL section lists them with their scores).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from .neuro import DIVERGED_J, effective_config, heldout_seed, mean_in_order, run_episode
-from .policy import BIPOLAR, LINEAR, Net, PolicyFile, Score
+from .policy import BIPOLAR, LINEAR, RELU, Net, PolicyFile, Score
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -64,31 +64,34 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0},
     },
     "sac": {
+        # SB3's SAC defaults (ReLU, 256-256, learning_starts 100): measured 0.90-0.97 in 3 min,
+        # where a tanh 64-64 actor (exportable as the paper's sigmoid) stayed at 1.2-1.9
         "envs": 8,
         "learning_rate": 3e-4,
-        "buffer_size": 300_000,
+        "buffer_size": 1_000_000,
         "batch_size": 256,
         "gamma": 0.99,
         "tau": 0.005,
         "train_freq": 1,
         "gradient_steps": 1,
-        "learning_starts": 2000,
-        "start_passive": True,
-        "policy_kwargs": {"net_arch": [64, 64]},
+        "learning_starts": 100,
+        "activation": "relu",
+        "policy_kwargs": {"net_arch": [256, 256]},
     },
     "td3": {
+        # SB3's TD3 defaults (ReLU, 400-300, learning_starts 100, Gaussian noise 0.1)
         "envs": 8,
         "learning_rate": 1e-3,
-        "buffer_size": 300_000,
+        "buffer_size": 1_000_000,
         "batch_size": 256,
         "gamma": 0.99,
         "tau": 0.005,
         "train_freq": 1,
         "gradient_steps": 1,
-        "learning_starts": 2000,
+        "learning_starts": 100,
         "action_noise_sigma": 0.1,
-        "start_passive": True,
-        "policy_kwargs": {"net_arch": [64, 64]},
+        "activation": "relu",
+        "policy_kwargs": {"net_arch": [400, 300]},
     },
 }
 
@@ -96,66 +99,74 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 # --------------------------------------------------------------------------- actor export
 
 
-def _linears(modules: Any) -> list[Any]:
+def _linears(modules: Any, acts: set[str]) -> list[Any]:
+    """The Linear layers of a Sequential, collecting the names of the activations between them."""
     import torch.nn as nn
 
     out = []
     for m in modules:
         if isinstance(m, nn.Linear):
             out.append(m)
-        elif isinstance(m, (nn.Tanh, nn.Identity, nn.Flatten)):
-            continue
-        else:
-            raise ValueError(f"cannot export a {type(m).__name__} layer: the exported MLP has tanh hidden layers only")
+        elif isinstance(m, nn.Tanh):
+            acts.add("tanh")
+        elif isinstance(m, nn.ReLU):
+            acts.add("relu")
+        elif not isinstance(m, (nn.Identity, nn.Flatten)):
+            raise ValueError(f"cannot export a {type(m).__name__} layer: the exported MLP has tanh or ReLU hidden layers")
     return out
 
 
-def actor_layers(model: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
-    """The deterministic actor of an SB3 PPO/SAC/TD3 model as ``(W (out, in), b)`` per layer
-    (tanh between them) and whether a tanh squashes the output (SAC, TD3) or not (PPO's Gaussian
-    mean, clipped to [-1, 1] by SB3 and by the env alike)."""
+def actor_layers(model: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, bool]:
+    """The deterministic actor of an SB3 PPO/SAC/TD3 model as ``(W (out, in), b)`` per layer, the
+    hidden activation (``"tanh"`` or ``"relu"``), and whether a tanh squashes the output (SAC,
+    TD3) or not (PPO's Gaussian mean, clipped to [-1, 1] by SB3 and by the env alike)."""
     import torch.nn as nn
     from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.torch_layers import FlattenExtractor
 
+    acts: set[str] = set()
     if isinstance(model, PPO):
         if model.policy.use_sde:
             raise ValueError("PPO with gSDE: its deterministic action is not the mean alone")
-        lin = _linears(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
+        lin = _linears(model.policy.mlp_extractor.policy_net, acts) + [model.policy.action_net]
         squashed = False
     elif isinstance(model, SAC):
         if model.actor.use_sde:
             raise ValueError("SAC with gSDE is not exported")
-        lin = _linears(model.actor.latent_pi) + [model.actor.mu]
+        lin = _linears(model.actor.latent_pi, acts) + [model.actor.mu]
         squashed = True
     elif isinstance(model, TD3):
         mods = list(model.actor.mu)
         if not isinstance(mods[-1], nn.Tanh):
             raise ValueError("a TD3 actor that does not end in tanh")
-        lin = _linears(mods[:-1])
+        lin = _linears(mods[:-1], acts)
         squashed = True
     else:
         raise ValueError(f"cannot export a {type(model).__name__}")
-    from stable_baselines3.common.torch_layers import FlattenExtractor
-
+    if len(acts) > 1:
+        raise ValueError(f"an actor with mixed activations {sorted(acts)}: one kind per network")
     for owner in (model.policy, getattr(model, "actor", None)):
         fe = getattr(owner, "features_extractor", None)
         if fe is not None and not isinstance(fe, FlattenExtractor):
             raise ValueError(f"cannot export a {type(fe).__name__}: only the flat observation extractor is exported")
     layers = [(m.weight.detach().cpu().numpy().astype(np.float32), m.bias.detach().cpu().numpy().astype(np.float32)) for m in lin]
-    return layers, squashed
+    return layers, (acts.pop() if acts else "tanh"), squashed
 
 
 def actor_net(model: Any) -> Net:
-    """The actor as the project's :class:`~halfcar_gym.policy.Net`: ``tanh(z) = bipolar(2z)``, so
-    every layer that a tanh follows has its weights and bias doubled (exact in float32)."""
-    layers, squashed = actor_layers(model)
+    """The actor as the project's :class:`~halfcar_gym.policy.Net`. ``tanh(z) = bipolar(2z)``, so
+    every layer that a tanh follows (the hidden layers of a tanh network, the output of a squashed
+    actor) has its weights and bias doubled, exact in float32; ReLU layers are copied as they are."""
+    layers, hidden, squashed = actor_layers(model)
     sizes = [layers[0][0].shape[1]] + [w.shape[0] for w, _ in layers]
     params = []
     for k, (w, b) in enumerate(layers):
         last = k + 1 == len(layers)
-        s = np.float32(2.0) if (not last or squashed) else np.float32(1.0)
+        doubled = (squashed if last else hidden == "tanh")
+        s = np.float32(2.0) if doubled else np.float32(1.0)
         params += [(w * s).ravel(), b * s]
     net = Net.plain(sizes, BIPOLAR if squashed else LINEAR, np.concatenate(params).astype(np.float32), [0, 1])
+    net.hidden = BIPOLAR if hidden == "tanh" else RELU
     return net
 
 
@@ -188,7 +199,7 @@ def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
     import torch
 
     kw = {k: v for k, v in hp.items() if k not in LOCAL_KEYS}
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[hp.get("activation", "tanh")]
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[hp.get("activation", "tanh")]  # both export to the MLP
     kw["policy_kwargs"] = {**kw.get("policy_kwargs", {}), "activation_fn": act}
     if algo == "ppo":
         model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kw)
@@ -301,12 +312,7 @@ def train(
     t0 = time.monotonic()
     deadline = t0 + 60.0 * minutes
 
-    exportable = hp.get("activation", "tanh") == "tanh"
-
     def evaluate() -> float:
-        if not exportable:
-            # SB3's own deterministic actor (a ReLU network has no policy.bin form)
-            return held.j(lambda o: np.clip(model.predict(o, deterministic=True)[0], -1, 1).astype(np.float32))
         pol = policy_file(model, algo, cfg, obs_names, obs_scales, seed, float("nan")).policy()
         pol.adapt_to(obs_scales)
         return held.j(pol.act)
@@ -345,10 +351,8 @@ def train(
         wall = time.monotonic() - t0
         final = curve[-1]["heldout_j"] if curve else evaluate()
         steps = int(model.num_timesteps)
-        if exportable:
-            pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final,
-                             [Score("passive", cfg["observation"], passive)])
-            pf.save(out / "policy.bin")
+        pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final, [Score("passive", cfg["observation"], passive)])
+        pf.save(out / "policy.bin")
         model.save(out / "model.zip")
     finally:
         venv.close()
@@ -375,7 +379,7 @@ def train(
         "config": cfg,
     }
     train_bin = find_train_binary()
-    if train_bin and exportable:
+    if train_bin:
         # the same number from the Rust evaluator, on the exported file
         args = [train_bin, "evaluate", "--policy", str(out / "policy.bin")]
         args += ["--config", str(config_file)] if config_file else []

@@ -1068,14 +1068,9 @@ impl BatchEnv {
             let rewards = &mut out.rewards[base..base + real];
             let terminated = &mut out.terminated[base..base + real];
             let truncated = &mut out.truncated[base..base + real];
-            let inv_sub = 1.0 / k.substeps as f64;
             for l in 0..real {
                 let live = !t.pending[l];
-                // a diverged car pays for the rest of its episode (control periods left after
-                // this one, plus this one)
-                let left = (k.episode_phys - t.steps[l]) * inv_sub + 1.0;
-                let r = if term[l] { -DIVERGED_COST * left.round() } else { -cost[l] };
-                rewards[l] = if live { r as f32 } else { 0.0 };
+                rewards[l] = if live { (-cost[l]) as f32 } else { 0.0 };
                 terminated[l] = (live & term[l]) as u8;
                 truncated[l] = (live & trunc[l]) as u8;
             }
@@ -1093,6 +1088,12 @@ impl BatchEnv {
                     reset_lane(t, l, k, &d.course, end_pos);
                 } else if term[l] | trunc[l] {
                     t.pending[l] = true;
+                    if term[l] {
+                        // a diverged car pays for the rest of its episode: the control periods
+                        // left after this one, plus this one (here, off the vectorised path)
+                        let left = ((k.episode_phys - t.steps[l]) / k.substeps as f64).round() + 1.0;
+                        rewards[l] = (-DIVERGED_COST * left) as f32;
+                    }
                 }
             }
             write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], &mut u.obs);

@@ -32,8 +32,8 @@
 //! `−J(t)` of MODEL.md §6 averaged over the control period's physics steps (J = 1 on average for
 //! the linear passive car). The step on which a car diverges (terminates) instead pays
 //! `−DIVERGED_COST` (100, the GA's J of a diverged car) for itself and every control period the
-//! episode had left: its return is worse than that of any car that survives the episode with a
-//! mean J below 100 (100 times the passive car's), so that no agent is paid to crash — rewards
+//! episode had left: crashing now returns less than driving on to the end at any cost below 100
+//! per control period (100 times the passive car's), so that no agent is paid to crash — rewards
 //! are negative, and without the penalty the steps a crash skips would be a gain.
 //!
 //! ## Starting state

@@ -10,23 +10,21 @@ use halfcar_env::road::crg::Crg;
 use halfcar_env::road::file_error::RoadFileError;
 use halfcar_env::road::profile::Profile;
 use proptest::prelude::*;
-use std::path::Path;
 use std::sync::OnceLock;
 
 fn cases() -> u32 {
     std::env::var("HALFCAR_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000)
 }
 
-const ROADS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/roads");
 
 fn handmade() -> &'static [u8] {
     static B: OnceLock<Vec<u8>> = OnceLock::new();
-    B.get_or_init(|| std::fs::read(Path::new(ROADS).join("handmade_straight.crg")).unwrap())
+    B.get_or_init(|| std::fs::read(halfcar_env::testdata::road_file("handmade_straight.crg")).unwrap())
 }
 
 fn belgian() -> &'static [u8] {
     static B: OnceLock<Vec<u8>> = OnceLock::new();
-    B.get_or_init(|| std::fs::read(Path::new(ROADS).join("belgian_block.crg")).unwrap())
+    B.get_or_init(|| std::fs::read(halfcar_env::testdata::road_file("belgian_block.crg")).unwrap())
 }
 
 /// Small valid files of every format, with slope, banking and heading channels and NaNs.

@@ -1092,10 +1092,10 @@ fn fill_nans(z: &mut [f32], nu: usize, nv: usize) -> Result<(), usize> {
 mod tests {
     use super::*;
 
-    const ROADS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/roads");
-
+    /// `../shared/roads/NAME` beside the checkout, else the repository's copy in `testdata/roads/`
+    /// (a checkout elsewhere has no `../shared`).
     fn sample(name: &str) -> Crg {
-        Crg::open(&Path::new(ROADS).join(name)).unwrap()
+        Crg::open(&crate::testdata::road_file(name)).unwrap()
     }
 
     /// A synthetic file: `cols` are the channel definitions (`D:` text), `rows` the records.

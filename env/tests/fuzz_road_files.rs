@@ -16,7 +16,6 @@ fn cases() -> u32 {
     std::env::var("HALFCAR_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000)
 }
 
-
 fn handmade() -> &'static [u8] {
     static B: OnceLock<Vec<u8>> = OnceLock::new();
     B.get_or_init(|| std::fs::read(halfcar_env::testdata::road_file("handmade_straight.crg")).unwrap())

@@ -19,7 +19,8 @@ use anyhow::{bail, Result};
 use halfcar_env::batch::observation_channels;
 use halfcar_env::damper::{stepper_angle_deg, SemiActiveMap};
 use halfcar_env::fmu::{
-    channel_unit, content_guid, write_fmu, Causality, Description, Resources, Slave, Variability, Variable,
+    channel_unit, check_settable, configure, content_guid, variable, write_fmu, Causality, Description, Resources,
+    Slave, Variability, Variable,
 };
 use halfcar_env::params::{ControlMode, ObservationPreset};
 use halfcar_env::Config;
@@ -192,16 +193,6 @@ impl ControllerSlave {
         let values = vars.iter().map(|v| v.start.unwrap_or(0.0)).collect();
         Ok(Self { toml: res.config_toml.clone(), policy_ref, vars, layout, values, run: None })
     }
-
-    fn config(&self) -> Result<Config, String> {
-        let overrides: Vec<String> = self.vars[..self.layout.params]
-            .iter()
-            .zip(&self.values)
-            .filter(|(v, x)| v.start.map(f64::to_bits) != Some(x.to_bits()))
-            .map(|(v, x)| format!("{}={x:?}", v.name))
-            .collect();
-        Config::from_toml_with_overrides(&self.toml, &overrides).map_err(|e| format!("parameters: {e}"))
-    }
 }
 
 impl Running {
@@ -229,17 +220,12 @@ impl Slave for ControllerSlave {
     }
 
     fn set_real(&mut self, vr: usize, value: f64) -> Result<(), String> {
-        match self.vars.get(vr) {
-            Some(v) if v.causality != Causality::Output => {
-                self.values[vr] = value;
-                if let Some(r) = self.run.as_mut() {
-                    r.dirty = true;
-                }
-                Ok(())
-            }
-            Some(v) => Err(format!("{} (vr {vr}) is an output: it cannot be set", v.name)),
-            None => Err(format!("value reference {vr} does not exist (0..{})", self.vars.len())),
+        check_settable(&self.vars, vr)?;
+        self.values[vr] = value;
+        if let Some(r) = self.run.as_mut() {
+            r.dirty = true;
         }
+        Ok(())
     }
 
     fn set_input_derivative(&mut self, vr: usize, _order: i32, _value: f64) -> Result<(), String> {
@@ -247,8 +233,7 @@ impl Slave for ControllerSlave {
     }
 
     fn get_real(&mut self, vr: usize) -> Result<f64, String> {
-        let v =
-            self.vars.get(vr).ok_or_else(|| format!("value reference {vr} does not exist (0..{})", self.vars.len()))?;
+        let v = variable(&self.vars, vr)?;
         if v.causality != Causality::Output {
             return Ok(self.values[vr]);
         }
@@ -268,7 +253,7 @@ impl Slave for ControllerSlave {
     }
 
     fn initialize(&mut self, _start_time: f64) -> Result<(), String> {
-        let config = self.config()?;
+        let config = configure(&self.toml, &self.vars, &self.values)?;
         let (mut policy, cfg) = resolve(&self.policy_ref, &config).map_err(|e| format!("{e:#}"))?;
         let (obs_names, obs_scales) = observation_channels(&cfg);
         if obs_names.len() != self.layout.inputs {

@@ -329,17 +329,7 @@ fn run() -> Result<()> {
             let cfg = config.load()?;
             let lib = halfcar_env::fmu::find_library(lib.as_deref())?;
             let d = halfcar_env::fmu::plant::export(&cfg, &out, &lib)?;
-            let count = |c| d.variables.iter().filter(|v| v.causality == c).count();
-            use halfcar_env::fmu::Causality::*;
-            println!(
-                "wrote {} ({}: {} inputs, {} outputs, {} parameters, step {} s)",
-                out.display(),
-                d.model_name,
-                count(Input),
-                count(Output),
-                count(Parameter),
-                d.experiment.2
-            );
+            println!("{}", d.summary(&out));
         }
     }
     Ok(())

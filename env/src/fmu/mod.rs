@@ -330,6 +330,48 @@ impl Description {
     }
 }
 
+impl Description {
+    /// The exporters' one-line summary of the FMU written to `out`.
+    pub fn summary(&self, out: &Path) -> String {
+        let count = |c| self.variables.iter().filter(|v| v.causality == c).count();
+        format!(
+            "wrote {} ({}: {} inputs, {} outputs, {} parameters, step {} s)",
+            out.display(),
+            self.model_name,
+            count(Causality::Input),
+            count(Causality::Output),
+            count(Causality::Parameter),
+            self.experiment.2
+        )
+    }
+}
+
+/// Variable `vr` of `vars`, or the error naming the range of value references.
+pub fn variable(vars: &[Variable], vr: usize) -> Result<&Variable, String> {
+    vars.get(vr).ok_or_else(|| format!("value reference {vr} does not exist (0..{})", vars.len()))
+}
+
+/// `Ok` when `vr` is a parameter or an input of `vars` (what `fmi2SetReal` may set).
+pub fn check_settable(vars: &[Variable], vr: usize) -> Result<(), String> {
+    let v = variable(vars, vr)?;
+    if v.causality == Causality::Output {
+        return Err(format!("{} (vr {vr}) is an output: it cannot be set", v.name));
+    }
+    Ok(())
+}
+
+/// The config of a slave: the exported `toml` with each parameter whose value differs from its
+/// start as an override `KEY=VALUE` (parameters are named by their config keys).
+pub fn configure(toml: &str, vars: &[Variable], values: &[f64]) -> Result<crate::Config, String> {
+    let overrides: Vec<String> = vars
+        .iter()
+        .zip(values)
+        .filter(|(v, x)| v.causality == Causality::Parameter && v.start.map(f64::to_bits) != Some(x.to_bits()))
+        .map(|(v, x)| format!("{}={x:?}", v.name))
+        .collect();
+    crate::Config::from_toml_with_overrides(toml, &overrides).map_err(|e| format!("parameters: {e}"))
+}
+
 /// The log categories the FMUs report under (`fmi2SetDebugLogging`).
 pub const LOG_CATEGORIES: [(&str, &str); 3] = [
     ("logStatusError", "errors: bad input, calls out of FMI's order, a config the model refuses"),

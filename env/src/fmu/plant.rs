@@ -206,7 +206,6 @@ pub fn export(config: &Config, out: &Path, library: &Path) -> anyhow::Result<Des
 pub struct PlantSlave {
     toml: String,
     vars: Vec<Variable>,
-    keys: Vec<String>,
     layout: Layout,
     values: Vec<f64>,
     mode: ControlMode,
@@ -219,31 +218,16 @@ impl PlantSlave {
     pub fn new(config_toml: &str) -> Result<Self, String> {
         let config = Config::from_toml_str(config_toml).map_err(|e| format!("the FMU's config: {e}"))?;
         let (vars, layout) = variables(&config);
-        let keys = vars[..layout.params].iter().map(|v| v.name.clone()).collect();
         let values = vars.iter().map(|v| v.start.unwrap_or(0.0)).collect();
         Ok(Self {
             toml: config_toml.to_string(),
             vars,
-            keys,
             layout,
             values,
             mode: config.control.mode,
             der: [0.0; 2],
             car: None,
         })
-    }
-
-    /// The config with the parameters applied.
-    fn config(&self) -> Result<Config, String> {
-        let overrides: Vec<String> = self
-            .keys
-            .iter()
-            .zip(&self.values)
-            .zip(&self.vars)
-            .filter(|((_, x), v)| v.start.map(f64::to_bits) != Some(x.to_bits()))
-            .map(|((k, x), _)| format!("{k}={x:?}"))
-            .collect();
-        Config::from_toml_with_overrides(&self.toml, &overrides).map_err(|e| format!("parameters: {e}"))
     }
 
     fn road(&self) -> (f64, f64) {
@@ -271,14 +255,9 @@ impl Slave for PlantSlave {
     }
 
     fn set_real(&mut self, vr: usize, value: f64) -> Result<(), String> {
-        match self.vars.get(vr) {
-            Some(v) if v.causality != Causality::Output => {
-                self.values[vr] = value;
-                Ok(())
-            }
-            Some(v) => Err(format!("{} (vr {vr}) is an output: it cannot be set", v.name)),
-            None => Err(format!("value reference {vr} does not exist (0..{})", self.vars.len())),
-        }
+        super::check_settable(&self.vars, vr)?;
+        self.values[vr] = value;
+        Ok(())
     }
 
     fn set_input_derivative(&mut self, vr: usize, order: i32, value: f64) -> Result<(), String> {
@@ -293,8 +272,7 @@ impl Slave for PlantSlave {
     }
 
     fn get_real(&mut self, vr: usize) -> Result<f64, String> {
-        let v =
-            self.vars.get(vr).ok_or_else(|| format!("value reference {vr} does not exist (0..{})", self.vars.len()))?;
+        let v = super::variable(&self.vars, vr)?;
         if v.causality != Causality::Output {
             return Ok(self.values[vr]);
         }
@@ -315,7 +293,7 @@ impl Slave for PlantSlave {
 
     fn initialize(&mut self, _start_time: f64) -> Result<(), String> {
         self.check_inputs()?;
-        let config = self.config()?;
+        let config = super::configure(&self.toml, &self.vars, &self.values)?;
         let mut car = OneCar::new(&config);
         car.rest_on(self.road());
         self.car = Some(car);

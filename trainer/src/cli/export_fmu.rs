@@ -38,16 +38,6 @@ pub fn run(args: ExportFmuArgs) -> anyhow::Result<()> {
     let config = Config::load(args.config.as_deref(), &args.set)?;
     let lib = halfcar_env::fmu::find_library(args.lib.as_deref())?;
     let d = crate::fmu::export(&args.policy, &config, &args.out, &lib)?;
-    let count = |c| d.variables.iter().filter(|v| v.causality == c).count();
-    use halfcar_env::fmu::Causality::*;
-    println!(
-        "wrote {} ({}: {} inputs, {} outputs, {} parameters, step {} s)",
-        args.out.display(),
-        d.model_name,
-        count(Input),
-        count(Output),
-        count(Parameter),
-        d.experiment.2
-    );
+    println!("{}", d.summary(&args.out));
     Ok(())
 }

@@ -655,7 +655,7 @@ impl PolicySpec {
 ///
 /// `spec` is `NAME[@active|@semi_active][:c=GAIN][:alpha=A]` with NAME one of
 /// [`BASELINE_NAMES`] (e.g. `skyhook@semi_active:c=3000`, `hybrid:alpha=0.3`), or the path of a
-/// trained policy file ([`crate::policy_file::load`]). The returned config is `config` with
+/// trained policy file ([`crate::run::policy_file::load`]). The returned config is `config` with
 /// `control.mode` and `observation` set to what the policy requires (`passive` runs in
 /// `control.mode = passive`, so that zero action is the passive car in every mode).
 pub fn by_name(spec: &str, config: &Config) -> anyhow::Result<(Box<dyn Policy>, Config)> {
@@ -672,7 +672,7 @@ pub fn by_name(spec: &str, config: &Config) -> anyhow::Result<(Box<dyn Policy>, 
                     BASELINE_NAMES.join(", ")
                 );
             }
-            (crate::policy_file::load(path)?, config.clone())
+            (crate::run::policy_file::load(path)?, config.clone())
         }
     };
     let req = policy.requirements();

@@ -8,8 +8,10 @@
 //!
 //! Both give bit-identical results for the same config, number of cars and seed.
 
+use anyhow::Result;
 use halfcar_env::{BatchEnv, Config};
 use halfcar_protocol::{RemoteEnv, RemoteEnvOptions, VecEnv};
+use serde::{Deserialize, Serialize};
 
 /// Builds the env `spec` (`local` or `ipc:NAME`) of `num_envs` cars configured by `config`.
 pub fn make_env(spec: &str, config: &Config, num_envs: usize) -> anyhow::Result<Box<dyn VecEnv>> {
@@ -33,6 +35,34 @@ pub fn make_env(spec: &str, config: &Config, num_envs: usize) -> anyhow::Result<
 /// envs may; remote sessions are driven one at a time).
 pub fn is_local(spec: &str) -> bool {
     spec.trim() == "local"
+}
+
+/// Where environments come from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EnvChoice {
+    /// The in-process [`BatchEnv`].
+    Local,
+    /// Any env made by a spec string (`ipc:NAME`) through the trainer's env factory.
+    Spec(String),
+}
+
+impl EnvChoice {
+    /// Parses `local` or another spec.
+    pub fn parse(s: &str) -> Self {
+        if s == "local" {
+            EnvChoice::Local
+        } else {
+            EnvChoice::Spec(s.to_string())
+        }
+    }
+
+    /// An env of `n` cars ([`make_env`]).
+    pub fn make(&self, config: &Config, n: usize) -> Result<Box<dyn VecEnv>> {
+        match self {
+            EnvChoice::Local => Ok(Box::new(BatchEnv::new(config.clone(), n)?)),
+            EnvChoice::Spec(s) => make_env(s, config, n),
+        }
+    }
 }
 
 #[cfg(test)]

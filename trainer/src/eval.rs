@@ -1,11 +1,36 @@
-//! Rolling a [`Policy`] out on any [`VecEnv`], and evaluating it against the passive car on the
+//! Evaluation: rolling a [`Policy`] out on any [`VecEnv`] ([`rollout`], [`episode`]), scoring a
+//! generation of individuals on common roads ([`Evaluator`], [`LocalEvaluator`],
+//! [`evaluate_with_fitness`]), the run's road seeds ([`train_seed`], [`validation_seed`],
+//! [`heldout_seed`]), held-out scores ([`heldout`]) and a policy against the passive car on the
 //! same roads ([`evaluate`]).
+//!
+//! `halfcar-train train`, `benchmark` and `evaluate` all evaluate through this module, so that a
+//! number means the same thing wherever it is computed.
+//!
+//! ## Fitness on common random roads
+//! Every individual of generation `g` drives the same `K` roads (streams `s_g .. s_g + K`, where
+//! `s_g` is [`train_seed`]`(seed, g)`). A car's trajectory depends only on its stream and its
+//! actions, so an individual's `J̄` is the same bit for bit in a `K`-car env of its own, in a
+//! lane of a big batch ([`LocalEvaluator`]) or over any other [`VecEnv`] ([`SerialEvaluator`]).
+//! A car that diverges scores `J =` [`DIVERGED_J`].
+//!
+//! ## Seeds
+//! Training roads use streams below 2⁶¹, the finalists' validation roads `[2⁶¹, 2⁶²)`, the
+//! held-out roads `[2⁶³, 2⁶³ + 2⁶⁰)`: held-out roads are never seen in training.
 
-use crate::envs::make_env;
-use crate::policy::{Passive, Policy};
-use halfcar_env::params::{Config, ControlMode};
+use crate::arch::Arch;
+use crate::envs::{make_env, EnvChoice};
+use crate::mlp::NetPolicy;
+use crate::policy::{Passive, Policy, Requirements};
+use crate::run::spec::{Fitness, Preset};
+use anyhow::{Context, Result};
+use halfcar_env::batch::observation_channels;
+use halfcar_env::params::{Config, ControlMode, ObservationPreset};
+use halfcar_env::rng::mix64;
 use halfcar_env::summary::{Summary, HEADLINE};
-use halfcar_protocol::{EnvError, Metrics, StepBuffers, VecEnv};
+use halfcar_env::BatchEnv;
+use halfcar_protocol::{EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 
 /// Resets `env` with `seed`, runs one episode (`max_episode_steps` steps) under `policy` and
@@ -150,4 +175,309 @@ pub fn passive_summary(env_spec: &str, config: &Config, cars: usize, seed: u64) 
     let (m, _) = rollout(env.as_mut(), &mut Passive, seed)?;
     env.close()?;
     Ok(Summary::from_metrics(&m, None))
+}
+
+/// J of a car that diverged (terminated) during a fitness episode.
+pub const DIVERGED_J: f64 = halfcar_env::batch::DIVERGED_COST;
+
+/// Training roads of generation `g`.
+pub fn train_seed(seed: u64, g: usize) -> u64 {
+    mix64(seed ^ mix64(g as u64 + 1)) >> 3
+}
+
+/// First validation road of the run (`[2⁶¹, 2⁶²)`).
+pub fn validation_seed(seed: u64) -> u64 {
+    (1 << 61) + (mix64(seed ^ 0x0076_616c_6964) >> 4)
+}
+
+/// First held-out road of the run (`[2⁶³, 2⁶³ + 2⁶⁰)`).
+pub fn heldout_seed(seed: u64) -> u64 {
+    (1 << 63) + (mix64(seed ^ 0x0068_656c_646f) >> 4)
+}
+
+/// One individual's result on its K roads: J̄ and the mean squares of the six Table 1 metrics
+/// pooled over the cars (∞ when a car diverged).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Episode {
+    /// Mean over the cars of the metric `J`.
+    pub j: f64,
+    /// Mean over the cars of the squared Table 1 RMS values ([`crate::table1::PAPER_TABLE1`]).
+    pub ms: [f64; 6],
+}
+
+impl Episode {
+    /// The pooled RMS values.
+    pub fn rms(&self) -> [f64; 6] {
+        self.ms.map(f64::sqrt)
+    }
+    /// The margin over the paper's Table 1 against `passive` on the same roads.
+    pub fn margin(&self, passive: &Episode) -> f64 {
+        let imp = crate::table1::improvements(&self.rms(), &passive.rms());
+        let m = crate::table1::margin(&imp, &crate::table1::paper_targets());
+        if m.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            m
+        }
+    }
+    /// The mean of per-car results, summed in car order (so `j` is what `episode_j` gives).
+    fn mean(cars: &[Episode]) -> Episode {
+        let n = cars.len() as f64;
+        Episode {
+            j: cars.iter().map(|c| c.j).sum::<f64>() / n,
+            ms: std::array::from_fn(|i| cars.iter().map(|c| c.ms[i]).sum::<f64>() / n),
+        }
+    }
+}
+
+/// Runs one episode and returns the mean over the cars of the metric `J`.
+pub fn episode_j(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Result<f64> {
+    Ok(episode(env, policy, seed)?.j)
+}
+
+/// Runs one episode and returns its [`Episode`] over all the env's cars.
+pub fn episode(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Result<Episode> {
+    let spec = env.spec().clone();
+    let n = spec.num_envs;
+    let mut obs = vec![0.0f32; n * spec.obs_dim];
+    let mut act = vec![0.0f32; n * spec.act_dim];
+    let mut rew = vec![0.0f32; n];
+    let mut term = vec![0u8; n];
+    let mut trunc = vec![0u8; n];
+    let mut dead = vec![false; n];
+    env.reset(seed, &mut obs)?;
+    policy.reset(&spec);
+    for _ in 0..spec.max_episode_steps {
+        policy.act(&spec, &obs, &mut act);
+        env.step(&act, StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc })?;
+        for (d, &t) in dead.iter_mut().zip(&term) {
+            *d |= t != 0;
+        }
+    }
+    Ok(Episode::mean(&car_episodes(&env.metrics()?, &dead)?))
+}
+
+/// Evaluates a generation on common roads.
+pub trait Evaluator {
+    /// Observation spec of the training env.
+    fn spec(&self) -> &EnvSpec;
+    /// Each policy's [`Episode`] over the K roads starting at `seed`.
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>>;
+}
+
+/// Per-car results of an episode's metrics, a car that terminated (diverged) or exceeded it
+/// scoring [`DIVERGED_J`] (and infinite mean squares).
+fn car_episodes(m: &Metrics, dead: &[bool]) -> Result<Vec<Episode>> {
+    let c = m.column("J").context("the env reports no metric J")?;
+    let cols: Vec<usize> = crate::table1::PAPER_TABLE1
+        .iter()
+        .map(|(key, _)| m.column(key).with_context(|| format!("the env reports no metric {key}")))
+        .collect::<Result<_>>()?;
+    let k = m.names.len();
+    Ok(dead
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| {
+            let j = m.values[i * k + c];
+            if d || j.is_nan() || j > DIVERGED_J {
+                Episode { j: DIVERGED_J, ms: [f64::INFINITY; 6] }
+            } else {
+                Episode { j, ms: std::array::from_fn(|q| m.values[i * k + cols[q]].powi(2)) }
+            }
+        })
+        .collect())
+}
+
+/// In-process: a generation in a few big [`BatchEnv`]s, one per worker thread, each holding
+/// its share of the individuals × K cars, with car `j·K + r` of a batch on road `r` (every
+/// individual on the same K roads). Each batch steps all its cars at once (64-car tiles instead
+/// of one 8-car env per individual) while each individual's network drives its K rows.
+///
+/// A car's trajectory does not depend on its batch or lane, so the J̄ of every individual equals
+/// what a K-car env of its own gives, bit for bit, on any number of threads.
+pub struct LocalEvaluator {
+    config: Config,
+    roads: usize,
+    groups: Vec<BatchEnv>,
+    spec: EnvSpec,
+}
+
+impl LocalEvaluator {
+    /// Evaluates on `roads` cars per individual with `config`.
+    pub fn new(config: &Config, roads: usize) -> Result<Self> {
+        let spec = BatchEnv::new(config.clone(), roads)?.spec().clone();
+        Ok(Self { config: config.clone(), roads, groups: Vec::new(), spec })
+    }
+}
+
+impl Evaluator for LocalEvaluator {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
+        let k = self.roads;
+        let n = policies.len();
+        let groups = rayon::current_num_threads().clamp(1, n.max(1));
+        let per = n.div_ceil(groups);
+        let sizes: Vec<usize> = policies.chunks(per).map(|c| c.len()).collect();
+        self.groups.truncate(sizes.len());
+        for (g, &m) in sizes.iter().enumerate() {
+            if self.groups.get(g).is_none_or(|e| e.spec().num_envs != m * k) {
+                let env = BatchEnv::new(self.config.clone(), m * k)?;
+                if g < self.groups.len() {
+                    self.groups[g] = env;
+                } else {
+                    self.groups.push(env);
+                }
+            }
+        }
+        let spec = &self.spec;
+        let js: Vec<Result<Vec<Episode>>> = self
+            .groups
+            .par_iter_mut()
+            .zip(policies.par_chunks_mut(per))
+            .with_max_len(1)
+            .map(|(env, pols)| {
+                let cars = pols.len() * k;
+                let (od, ad) = (spec.obs_dim, spec.act_dim);
+                let mut obs = vec![0.0f32; cars * od];
+                let mut act = vec![0.0f32; cars * ad];
+                let (mut rew, mut term, mut trunc) = (vec![0.0f32; cars], vec![0u8; cars], vec![0u8; cars]);
+                let mut dead = vec![false; cars];
+                env.reset_streams(seed, &|car| (car % k) as u64, &mut obs)?;
+                for p in pols.iter_mut() {
+                    p.reset(spec);
+                }
+                for _ in 0..spec.max_episode_steps {
+                    for (j, p) in pols.iter_mut().enumerate() {
+                        p.act(spec, &obs[j * k * od..(j + 1) * k * od], &mut act[j * k * ad..(j + 1) * k * ad]);
+                    }
+                    env.step(
+                        &act,
+                        StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
+                    )?;
+                    for (d, &t) in dead.iter_mut().zip(&term) {
+                        *d |= t != 0;
+                    }
+                }
+                let per_car = car_episodes(&env.metrics()?, &dead)?;
+                // the mean of each individual's K cars, summed in car order as `episode_j` does
+                Ok(per_car.chunks(k).map(Episode::mean).collect())
+            })
+            .collect();
+        let mut out = Vec::with_capacity(n);
+        for j in js {
+            out.extend(j?);
+        }
+        Ok(out)
+    }
+}
+
+/// Any [`VecEnv`] of K cars: individuals one after the other.
+pub struct SerialEvaluator {
+    env: Box<dyn VecEnv>,
+    spec: EnvSpec,
+}
+
+impl SerialEvaluator {
+    /// Wraps an env of K cars.
+    pub fn new(env: Box<dyn VecEnv>) -> Self {
+        let spec = env.spec().clone();
+        Self { env, spec }
+    }
+}
+
+impl Evaluator for SerialEvaluator {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
+        policies.iter_mut().map(|p| episode(self.env.as_mut(), p, seed)).collect()
+    }
+}
+
+/// `(J̄, fitness)` of each policy on the K roads from `seed`: fitness `1/J̄`, or for
+/// [`Fitness::Margin`] the margin against a zero (passive) network evaluated in the same batch.
+pub fn evaluate_with_fitness(
+    eval: &mut dyn Evaluator,
+    pols: &mut Vec<NetPolicy>,
+    p: &Preset,
+    od: usize,
+    req: Requirements,
+    seed: u64,
+) -> Result<Vec<(f64, f64)>> {
+    match p.fitness {
+        Fitness::InverseJ => Ok(eval.evaluate(pols, seed)?.into_iter().map(|e| (e.j, 1.0 / e.j)).collect()),
+        Fitness::Margin => {
+            let zeros = vec![0.0; p.arch.genes(od)];
+            pols.push(p.arch.policy(od, &zeros, req, "passive"));
+            let mut eps = eval.evaluate(pols, seed)?;
+            pols.pop();
+            let passive = eps.pop().context("the evaluator returned no passive episode")?;
+            Ok(eps.into_iter().map(|e| (e.j, e.margin(&passive))).collect())
+        }
+    }
+}
+
+/// Held-out J̄ of a policy on the run's held-out roads (`cars` cars, the config's duration).
+pub fn heldout(env: &EnvChoice, config: &Config, policy: &mut dyn Policy, cars: usize, seed: u64) -> Result<f64> {
+    Ok(heldout_episode(env, config, policy, cars, seed)?.j)
+}
+
+/// [`heldout`]'s whole [`Episode`].
+pub fn heldout_episode(
+    env: &EnvChoice,
+    config: &Config,
+    policy: &mut dyn Policy,
+    cars: usize,
+    seed: u64,
+) -> Result<Episode> {
+    let mut e = env.make(config, cars)?;
+    episode(e.as_mut(), policy, heldout_seed(seed))
+}
+
+/// The LQR of the linearised model as a linear-gain policy on the `full` observation
+/// (`G_ji = −K_ji · scale_i / F_max`), when the LQR design exists and the mode is `active`.
+pub fn lqr_policy(config: &Config) -> Option<NetPolicy> {
+    if config.control.mode != ControlMode::Active {
+        return None;
+    }
+    let k = halfcar_env::lqr::LqrDesign::new(config).ok()?.gain_rows();
+    let mut fc = config.clone();
+    fc.observation = ObservationPreset::Full;
+    let scales = observation_channels(&fc).1;
+    let fmax = config.control.max_force;
+    let genes: Vec<f64> =
+        (0..2).flat_map(|j| (0..12).map(move |i| (j, i))).map(|(j, i)| -k[j][i] * scales[i] / fmax).collect();
+    let req = Requirements { observation: Some(ObservationPreset::Full), mode: Some(ControlMode::Active) };
+    let mut p = Arch::LinearGain.policy(12, &genes, req, "LQR");
+    p.trained_scales = Some(scales);
+    Some(p)
+}
+
+/// LQR's held-out J̄ (the project's LQR baseline, `baselines::by_name("lqr")`; the linear-gain
+/// form [`lqr_policy`] if that fails), `None` when no LQR is available for the config.
+pub fn lqr_score(env: &EnvChoice, config: &Config, cars: usize, seed: u64) -> Option<f64> {
+    if let Ok((mut pol, mut c)) = crate::baselines::by_name("lqr", config) {
+        if let Some(o) = pol.requirements().observation {
+            c.observation = o;
+        }
+        if let Ok(j) = heldout(env, &c, pol.as_mut(), cars, seed) {
+            return Some(j);
+        }
+    }
+    let mut pol = lqr_policy(config)?;
+    let mut c = config.clone();
+    c.observation = ObservationPreset::Full;
+    heldout(env, &c, &mut pol, cars, seed).ok()
+}
+
+/// The preview LQR's held-out J̄ when the config admits one (delayed road, one physics step per
+/// action, active mode), `None` otherwise.
+pub fn preview_lqr_score(env: &EnvChoice, config: &Config, cars: usize, seed: u64) -> Option<f64> {
+    if config.road.rear != halfcar_env::params::RearRoad::Delayed {
+        return None;
+    }
+    let (mut pol, c) = crate::baselines::by_name("preview-lqr", config).ok()?;
+    heldout(env, &c, pol.as_mut(), cars, seed).ok()
 }

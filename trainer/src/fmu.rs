@@ -92,7 +92,7 @@ fn resolve(spec: &str, config: &Config) -> Result<(Box<dyn Policy>, Config)> {
         ObservationPreset::Preview | ObservationPreset::FullPreview | ObservationPreset::PreviewState => bail!(
             "policy {spec:?} reads the road preview (observation = {:?}): a controller FMU has only the car's \
              own signals as inputs; export a policy that reads `sensors`, `full` or `paper`",
-            crate::train::obs_name(cfg.observation)
+            crate::policy::obs_name(cfg.observation)
         ),
         _ => {}
     }
@@ -133,7 +133,7 @@ pub fn export(spec: &str, config: &Config, out: &Path, library: &Path) -> Result
             "{} for the halfcar half car ({} mode, observation {})",
             policy.name(),
             if cfg.control.mode == ControlMode::SemiActive { "semi-active" } else { "active" },
-            crate::train::obs_name(cfg.observation)
+            crate::policy::obs_name(cfg.observation)
         ),
         guid: String::new(),
         variables: vars,

@@ -1,10 +1,14 @@
 //! # halfcar-trainer
 //!
 //! Controllers for the half car and the tools to make and judge them: the [`policy::Policy`]
-//! trait and its implementations, evaluation over any `VecEnv` ([`eval`]), policy files
-//! ([`policy_file`]) and the `halfcar-train` subcommands ([`cli`]).
+//! trait and its implementations, evaluation over any `VecEnv` ([`eval`]), the run directory and
+//! policy files ([`run`]), the GA loop ([`train`]) and the `halfcar-train` subcommands ([`cli`]).
+//!
+//! Modules depend downwards only: `cli` → `train`, `bench`, `report` → `eval` → `baselines`,
+//! `table1` → `run` → `arch`, `mlp`, `policy`, `ga`, `envs`.
 #![warn(missing_docs)]
 
+pub mod arch;
 pub mod baselines;
 pub mod bench;
 pub mod cli;
@@ -16,7 +20,10 @@ pub mod gdx;
 pub mod mlp;
 pub mod plot;
 pub mod policy;
-pub mod policy_file;
 pub mod report;
+pub mod run;
 pub mod table1;
 pub mod train;
+
+/// Policy files moved to [`run::policy_file`]; the old path keeps working.
+pub use run::policy_file;

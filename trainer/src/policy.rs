@@ -44,3 +44,8 @@ impl Policy for Passive {
         actions.fill(0.0);
     }
 }
+
+/// `paper`, `sensors`, `full`.
+pub fn obs_name(o: ObservationPreset) -> String {
+    serde_json::to_value(o).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
+}

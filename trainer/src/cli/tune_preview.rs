@@ -12,8 +12,9 @@
 //! and `table1.md`.
 
 use crate::eval::evaluate;
+use crate::eval::heldout_seed;
+use crate::run::write_atomic;
 use crate::table1::{margin, paper_targets, policy_spec, search_weights, table1_rms, PAPER_TABLE1};
-use crate::train::{heldout_seed, write_atomic};
 use anyhow::Context;
 use halfcar_env::Config;
 use indicatif::{ProgressBar, ProgressStyle};

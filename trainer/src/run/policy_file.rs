@@ -8,8 +8,9 @@
 //! config (road class, speed).
 
 use crate::mlp::{Net, NetPolicy};
-use crate::policy::{Policy, Requirements};
-use crate::train::{obs_name, RunSpec, Score};
+use crate::policy::{obs_name, Policy, Requirements};
+use crate::run::atomic::write_atomic;
+use crate::run::spec::RunSpec;
 use anyhow::{Context, Result};
 use halfcar_env::params::{ControlMode, ObservationPreset};
 use halfcar_env::Config;
@@ -18,6 +19,17 @@ use std::path::Path;
 
 /// Format version of `policy.bin`.
 pub const POLICY_FORMAT: u32 = 1;
+
+/// One controller's held-out score.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Score {
+    /// Controller name.
+    pub name: String,
+    /// Observation preset it reads.
+    pub observation: String,
+    /// Held-out J̄ (None: not available).
+    pub j: Option<f64>,
+}
 
 /// Everything needed to run a trained controller.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -101,7 +113,7 @@ impl PolicyFile {
     /// Writes `path` (bincode, atomically) and the sidecar `path` with extension `.json`.
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = bincode::serde::encode_to_vec(self, bincode::config::standard())?;
-        crate::train::write_atomic(path, &bytes)?;
+        write_atomic(path, &bytes)?;
         let sc = Sidecar {
             format: self.format,
             name: &self.name,
@@ -118,7 +130,7 @@ impl PolicyFile {
             config: serde_json::from_str(&self.config_json)?,
         };
         let json = serde_json::to_string_pretty(&sc)?;
-        crate::train::write_atomic(&path.with_extension("json"), json.as_bytes())
+        write_atomic(&path.with_extension("json"), json.as_bytes())
     }
 
     /// Reads a `policy.bin`.

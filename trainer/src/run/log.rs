@@ -1,0 +1,70 @@
+//! The run's CSV logs: `log.csv` (one row per generation) and `bp_log.csv` (traingdx epochs).
+
+use crate::run::atomic::write_atomic_sync;
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// One row of `log.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LogRow {
+    /// Generation (0-based).
+    pub generation: usize,
+    /// Best fitness 1/J̄.
+    pub best_fitness: f64,
+    /// Mean fitness.
+    pub mean_fitness: f64,
+    /// Standard deviation of the fitness.
+    pub std_fitness: f64,
+    /// Best J̄ of the generation (on its training roads).
+    pub best_j: f64,
+    /// Mean J̄ of the population (on the same roads).
+    pub mean_j: f64,
+    /// Individual evaluations so far.
+    pub evaluations: u64,
+    /// Wall seconds since the start of the run (across resumes).
+    pub wall_s: f64,
+}
+
+/// Writes the log as CSV (atomically; fsynced when `sync`).
+pub fn write_log(dir: &Path, log: &[LogRow], sync: bool) -> Result<()> {
+    let mut s = String::from("generation,best_fitness,mean_fitness,std_fitness,best_J,mean_J,evaluations,wall_s\n");
+    for r in log {
+        s += &format!(
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.3}\n",
+            r.generation, r.best_fitness, r.mean_fitness, r.std_fitness, r.best_j, r.mean_j, r.evaluations, r.wall_s
+        );
+    }
+    write_atomic_sync(&dir.join("log.csv"), s.as_bytes(), sync)
+}
+
+/// The `ga-bp` fit report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitReport {
+    /// Samples recorded.
+    pub samples: usize,
+    /// Per axle: (train MSE, test MSE, test R²), normalised units.
+    pub axes: Vec<(f64, f64, f64)>,
+    /// Epochs run per axle.
+    pub epochs: Vec<usize>,
+    /// True when the test error exceeded 1.25 × the training error on an axle.
+    pub overfit: bool,
+    /// Per axle, per epoch from 0 (the initial network): (train MSE, test MSE).
+    pub history: Vec<Vec<(f64, f64)>>,
+}
+
+/// Writes `bp_log.csv`: `epoch,train_mse_front,test_mse_front,train_mse_rear,test_mse_rear`
+/// (an axle that stopped early repeats its last values).
+pub fn write_bp_log(dir: &Path, fit: &FitReport) -> Result<()> {
+    let mut s = String::from("epoch,train_mse_front,test_mse_front,train_mse_rear,test_mse_rear\n");
+    let n = fit.history.iter().map(Vec::len).max().unwrap_or(0);
+    for e in 0..n {
+        s += &e.to_string();
+        for h in &fit.history {
+            let (tr, te) = h.get(e).or(h.last()).copied().unwrap_or((f64::NAN, f64::NAN));
+            s += &format!(",{tr:e},{te:e}");
+        }
+        s.push('\n');
+    }
+    write_atomic_sync(&dir.join("bp_log.csv"), s.as_bytes(), false)
+}

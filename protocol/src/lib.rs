@@ -9,6 +9,8 @@
 //!   explicit iceoryx2 type names, status codes, `[f32]` slice layouts, control-plane JSON).
 //! * [`Server`]: the server endpoint (`halfcar-env serve` wraps it with the physics env);
 //!   [`RemoteEnv`]: the Rust client.
+//! * [`rpc`]: a request-response endpoint of bytes for worker processes (`halfcar-train worker`),
+//!   with the same deadlines and liveness checks.
 //!
 //! This crate knows nothing of physics: it moves batches of `f32` and small headers.
 //!
@@ -52,6 +54,7 @@
 #![warn(missing_docs)]
 
 pub mod client;
+pub mod rpc;
 pub mod server;
 pub mod vecenv;
 pub mod wire;

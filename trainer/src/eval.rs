@@ -235,8 +235,14 @@ pub fn episode_j(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Re
     Ok(episode(env, policy, seed)?.j)
 }
 
-/// Runs one episode and returns its [`Episode`] over all the env's cars.
+/// Runs one episode and returns its [`Episode`] over all the env's cars (the mean of
+/// [`episode_cars`], summed in car order).
 pub fn episode(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Result<Episode> {
+    Ok(Episode::mean(&episode_cars(env, policy, seed)?))
+}
+
+/// Runs one episode (car `i` on stream `seed + i`) and returns each car's [`Episode`].
+pub fn episode_cars(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Result<Vec<Episode>> {
     let spec = env.spec().clone();
     let n = spec.num_envs;
     let mut obs = vec![0.0f32; n * spec.obs_dim];
@@ -254,7 +260,7 @@ pub fn episode(env: &mut dyn VecEnv, policy: &mut dyn Policy, seed: u64) -> Resu
             *d |= t != 0;
         }
     }
-    Ok(Episode::mean(&car_episodes(&env.metrics()?, &dead)?))
+    car_episodes(&env.metrics()?, &dead)
 }
 
 /// Evaluates a generation on common roads.
@@ -396,23 +402,43 @@ impl Evaluator for SerialEvaluator {
     }
 }
 
-/// `(J̄, fitness)` of each policy on the K roads from `seed`: fitness `1/J̄`, or for
+/// Each individual's [`Episode`] on the K roads from `seed`: the networks `arch` codes from
+/// `genes` (one row per individual), driven by `eval`.
+///
+/// The one evaluation of a generation: `halfcar-train train` calls it in-process (through
+/// [`evaluate_with_fitness`]) and `halfcar-train worker` calls it for the share of a generation a
+/// Ray actor sends ([`crate::worker`]), so both give the same J̄ to the bit.
+pub fn evaluate_genes(
+    eval: &mut dyn Evaluator,
+    arch: &Arch,
+    genes: &[Vec<f64>],
+    req: Requirements,
+    name: &str,
+    seed: u64,
+) -> Result<Vec<Episode>> {
+    let od = eval.spec().obs_dim;
+    let mut pols: Vec<NetPolicy> = genes.iter().map(|x| arch.policy(od, x, req, name)).collect();
+    eval.evaluate(&mut pols, seed)
+}
+
+/// `(J̄, fitness)` of each individual on the K roads from `seed`: fitness `1/J̄`, or for
 /// [`Fitness::Margin`] the margin against a zero (passive) network evaluated in the same batch.
 pub fn evaluate_with_fitness(
     eval: &mut dyn Evaluator,
-    pols: &mut Vec<NetPolicy>,
+    genes: &[Vec<f64>],
     p: &Preset,
-    od: usize,
     req: Requirements,
     seed: u64,
 ) -> Result<Vec<(f64, f64)>> {
     match p.fitness {
-        Fitness::InverseJ => Ok(eval.evaluate(pols, seed)?.into_iter().map(|e| (e.j, 1.0 / e.j)).collect()),
+        Fitness::InverseJ => Ok(evaluate_genes(eval, &p.arch, genes, req, &p.name, seed)?
+            .into_iter()
+            .map(|e| (e.j, 1.0 / e.j))
+            .collect()),
         Fitness::Margin => {
-            let zeros = vec![0.0; p.arch.genes(od)];
-            pols.push(p.arch.policy(od, &zeros, req, "passive"));
-            let mut eps = eval.evaluate(pols, seed)?;
-            pols.pop();
+            let mut all = genes.to_vec();
+            all.push(vec![0.0; p.arch.genes(eval.spec().obs_dim)]);
+            let mut eps = evaluate_genes(eval, &p.arch, &all, req, &p.name, seed)?;
             let passive = eps.pop().context("the evaluator returned no passive episode")?;
             Ok(eps.into_iter().map(|e| (e.j, e.margin(&passive))).collect())
         }

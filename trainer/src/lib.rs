@@ -24,6 +24,7 @@ pub mod report;
 pub mod run;
 pub mod table1;
 pub mod train;
+pub mod worker;
 
 /// Policy files moved to [`run::policy_file`]; the old path keeps working.
 pub use run::policy_file;

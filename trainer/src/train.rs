@@ -142,7 +142,6 @@ fn run_ga(
         EnvChoice::Local => Box::new(LocalEvaluator::new(&tcfg, p.roads)?),
         e => Box::new(SerialEvaluator::new(e.make(&tcfg, p.roads)?)),
     };
-    let od = eval.spec().obs_dim;
     let req = p.requirements(config);
     let total = p.ga.generations;
     // log.csv is derived from the checkpoint: a kill between the checkpoint's rename and the
@@ -159,12 +158,11 @@ fn run_ga(
         }
         let g = ck.ga.generation;
         let genes = ck.ga.decoded();
-        let mut pols: Vec<NetPolicy> = genes.iter().map(|x| p.arch.policy(od, x, req, &p.name)).collect();
-        let eps = evaluate_with_fitness(eval.as_mut(), &mut pols, p, od, req, train_seed(spec.seed, g))?;
+        let eps = evaluate_with_fitness(eval.as_mut(), &genes, p, req, train_seed(spec.seed, g))?;
         let (js, fit): (Vec<f64>, Vec<f64>) = eps.into_iter().unzip();
         let (mean, std) = stats(&fit);
         let best = argmax(&fit);
-        ck.evaluations += pols.len() as u64;
+        ck.evaluations += genes.len() as u64;
         let row = LogRow {
             generation: g,
             best_fitness: fit[best],
@@ -179,13 +177,13 @@ fn run_ga(
             // finalists on validation roads
             let order = ranking(&fit);
             let fin: Vec<usize> = order.into_iter().take(p.finalists.max(1)).collect();
-            let mut fp: Vec<NetPolicy> = fin.iter().map(|&i| p.arch.policy(od, &genes[i], req, &p.name)).collect();
+            let fg: Vec<Vec<f64>> = fin.iter().map(|&i| genes[i].clone()).collect();
             let rounds = (p.validation_roads / p.roads).max(1);
             // mean fitness over the validation rounds (for 1/J̄: ranked by the mean J̄)
             let mut vf = vec![0.0; fin.len()];
             for r in 0..rounds {
                 let seed = validation_seed(spec.seed) + (r * p.roads) as u64;
-                let eps = evaluate_with_fitness(eval.as_mut(), &mut fp, p, od, req, seed)?;
+                let eps = evaluate_with_fitness(eval.as_mut(), &fg, p, req, seed)?;
                 for (a, (j, f)) in vf.iter_mut().zip(eps) {
                     *a += (if p.fitness == Fitness::InverseJ { -j } else { f }) / rounds as f64;
                 }

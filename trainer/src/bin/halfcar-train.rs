@@ -30,6 +30,8 @@ enum Cmd {
     ExportFmu(cli::export_fmu::ExportFmuArgs),
     /// Search preview-LQR design weights that beat all six of the paper's Table 1 improvements.
     TunePreview(cli::tune_preview::TunePreviewArgs),
+    /// Serve evaluation requests of a distributed run (a Ray actor's worker; see `halfcar_gym.distributed`).
+    Worker(cli::worker::WorkerArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -44,5 +46,6 @@ fn run() -> anyhow::Result<()> {
         Cmd::Report(a) => cli::report::run(a),
         Cmd::TunePreview(a) => cli::tune_preview::run(a),
         Cmd::ExportFmu(a) => cli::export_fmu::run(a),
+        Cmd::Worker(a) => cli::worker::run(a),
     }
 }

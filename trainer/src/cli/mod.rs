@@ -6,3 +6,4 @@ pub mod export_fmu;
 pub mod report;
 pub mod train;
 pub mod tune_preview;
+pub mod worker;

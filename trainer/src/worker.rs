@@ -1,0 +1,148 @@
+//! `halfcar-train worker`: a process that evaluates individuals for a driver elsewhere (a Ray
+//! actor of `python -m halfcar_gym.train_ray`), with the evaluation code `halfcar-train train`
+//! runs in-process ([`crate::eval::evaluate_genes`] on a [`LocalEvaluator`]), so a J̄ computed
+//! here is the in-process one to the bit.
+//!
+//! The transport is [`halfcar_protocol::rpc`] (iceoryx2 request-response of bytes). A request
+//! is one line of JSON, a `\n`, then little-endian `f64`s; so is the answer:
+//!
+//! | `op` | JSON fields | request f64s | answer JSON | answer f64s |
+//! |---|---|---|---|---|
+//! | `evaluate` | `config` (the training config), `arch` (`joint:16`, …), `roads`, `seed`, `individuals` | `individuals × genes` | `ok`, `seconds` | J̄ per individual |
+//! | `heldout` | `config`, `arch`, `cars`, `seed` | one individual's genes | `ok`, `seconds` | J per car |
+//! | `spec` | `config` | – | `ok`, `spec` (the env's `EnvSpec`) | – |
+//! | `ping` | – | – | `ok`, `pid`, `threads` | – |
+//!
+//! A failure answers `{"ok":false,"error":"…"}`. Genes travel as raw `f64` because JSON text
+//! would have to round-trip every digit (serde_json's default float parser does not promise
+//! that), and because 100 k genes per generation parse faster as bytes.
+//!
+//! `evaluate`: individual `j` drives roads `seed .. seed + roads` (car `j·roads + r` on stream
+//! `seed + r`, [`LocalEvaluator`]), so a chunk of a generation gives the same J̄ here as the
+//! whole generation in one process. `heldout`: car `i` on stream `seed + i`, as
+//! [`crate::eval::episode`].
+
+use crate::arch::Arch;
+use crate::eval::{episode_cars, evaluate_genes, Evaluator, LocalEvaluator};
+use crate::policy::Requirements;
+use anyhow::{Context, Result};
+use halfcar_env::{BatchEnv, Config};
+use halfcar_protocol::VecEnv;
+use serde::Deserialize;
+use std::time::Instant;
+
+/// One request's JSON line.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case")]
+enum Request {
+    Evaluate { config: serde_json::Value, arch: String, roads: usize, seed: u64, individuals: usize },
+    Heldout { config: serde_json::Value, arch: String, cars: usize, seed: u64 },
+    Spec { config: serde_json::Value },
+    Ping,
+}
+
+/// Evaluators kept between requests (one per training config and number of roads).
+const MAX_EVALUATORS: usize = 4;
+
+/// The state of a worker: evaluators (with their batches) kept between requests.
+#[derive(Default)]
+pub struct Worker {
+    evaluators: Vec<(String, usize, LocalEvaluator)>,
+}
+
+fn config_of(v: &serde_json::Value) -> Result<Config> {
+    Config::from_json_str(&v.to_string()).context("the request's config")
+}
+
+fn answer(json: serde_json::Value, values: &[f64]) -> Vec<u8> {
+    let mut out = json.to_string().into_bytes();
+    out.push(b'\n');
+    out.reserve(values.len() * 8);
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+fn f64s(bytes: &[u8], want: usize, what: &str) -> Result<Vec<f64>> {
+    anyhow::ensure!(
+        bytes.len() == want * 8,
+        "{what}: expected {want} f64 ({} bytes) after the JSON line, got {} bytes",
+        want * 8,
+        bytes.len()
+    );
+    Ok(bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect())
+}
+
+impl Worker {
+    /// A worker with no evaluator yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Answers one request (never fails: an error becomes `{"ok":false,"error":…}`).
+    pub fn handle(&mut self, request: &[u8]) -> Vec<u8> {
+        match self.try_handle(request) {
+            Ok(a) => a,
+            Err(e) => answer(serde_json::json!({"ok": false, "error": format!("{e:#}")}), &[]),
+        }
+    }
+
+    fn evaluator(&mut self, config: &serde_json::Value, roads: usize) -> Result<&mut LocalEvaluator> {
+        let key = config.to_string();
+        let i = match self.evaluators.iter().position(|(k, r, _)| *k == key && *r == roads) {
+            Some(i) => i,
+            None => {
+                let ev = LocalEvaluator::new(&config_of(config)?, roads)?;
+                if self.evaluators.len() >= MAX_EVALUATORS {
+                    self.evaluators.remove(0);
+                }
+                self.evaluators.push((key, roads, ev));
+                self.evaluators.len() - 1
+            }
+        };
+        Ok(&mut self.evaluators[i].2)
+    }
+
+    fn try_handle(&mut self, request: &[u8]) -> Result<Vec<u8>> {
+        let t0 = Instant::now();
+        let nl = request.iter().position(|&b| b == b'\n').unwrap_or(request.len());
+        let req: Request = serde_json::from_slice(&request[..nl]).context("the request's JSON line")?;
+        let rest = request.get(nl + 1..).unwrap_or(&[]);
+        match req {
+            Request::Ping => Ok(answer(
+                serde_json::json!({"ok": true, "pid": std::process::id(), "threads": rayon::current_num_threads()}),
+                &[],
+            )),
+            Request::Spec { config } => {
+                let env = BatchEnv::new(config_of(&config)?, 1)?;
+                Ok(answer(serde_json::json!({"ok": true, "spec": env.spec()}), &[]))
+            }
+            Request::Evaluate { config, arch, roads, seed, individuals } => {
+                anyhow::ensure!(roads >= 1, "roads = 0 is out of range: at least 1");
+                let arch = Arch::parse(&arch)?;
+                let cfg = config_of(&config)?;
+                let req = Requirements { observation: Some(cfg.observation), mode: Some(cfg.control.mode) };
+                let ev = self.evaluator(&config, roads)?;
+                let ng = arch.genes(ev.spec().obs_dim);
+                let flat = f64s(rest, individuals * ng, "evaluate")?;
+                let genes: Vec<Vec<f64>> = flat.chunks(ng.max(1)).map(<[f64]>::to_vec).collect();
+                let eps = evaluate_genes(ev, &arch, &genes, req, "worker", seed)?;
+                let js: Vec<f64> = eps.iter().map(|e| e.j).collect();
+                Ok(answer(serde_json::json!({"ok": true, "seconds": t0.elapsed().as_secs_f64()}), &js))
+            }
+            Request::Heldout { config, arch, cars, seed } => {
+                anyhow::ensure!(cars >= 1, "cars = 0 is out of range: at least 1");
+                let arch = Arch::parse(&arch)?;
+                let cfg = config_of(&config)?;
+                let req = Requirements { observation: Some(cfg.observation), mode: Some(cfg.control.mode) };
+                let mut env = BatchEnv::new(cfg, cars)?;
+                let od = env.spec().obs_dim;
+                let genes = f64s(rest, arch.genes(od), "heldout")?;
+                let mut policy = arch.policy(od, &genes, req, "worker");
+                let js: Vec<f64> = episode_cars(&mut env, &mut policy, seed)?.iter().map(|e| e.j).collect();
+                Ok(answer(serde_json::json!({"ok": true, "seconds": t0.elapsed().as_secs_f64()}), &js))
+            }
+        }
+    }
+}

@@ -1,14 +1,19 @@
 #!/usr/bin/env python3
-"""Scaling of the Ray population evaluator: a generation of the `neuro` preset (64 individuals ×
-8 roads × 3 s at 2 ms: 1500 control steps of 512 cars) on 1 and 2 Ray actors, against the same
-generation in one process without Ray (`LocalBackend`) and the Rust trainer's in-process evaluator
-(`halfcar-train train`'s per-generation wall time), all in the same run. Prints a Markdown table
-and writes it as JSON with `--json FILE`.
+"""Generation throughput of ``python -m halfcar_gym.train_ray`` on Ray against ``halfcar-train
+train`` in-process, measured in the same run: the two are run in turn (A, B, A, B, …) for
+``--repeats`` rounds at each population, so that a noisy machine slows both alike, and the
+ratio of the medians is reported.
 
-    python-client/.venv/bin/python python-client/benchmarks/bench_ray.py [--generations 5] [--spin 0.002,0]
+    python-client/.venv/bin/python python-client/benchmarks/bench_ray.py [--repeats 5] [--populations 64,512]
 
-Per generation: wall seconds (median), car-steps/s, and Ray's overhead = the driver's wall time
-minus the slowest actor's own time (scheduling, argument and result transfer).
+Per run, the seconds per generation are the differences of consecutive ``wall_s`` in ``log.csv``
+(a whole generation: breeding, checkpoint, evaluation; the first generation, which starts the
+workers, and the held-out evaluation at the end are left out), and their median is the run's
+figure. ``train_ray`` runs with ``--actors`` actors of one CPU each on a local Ray cluster of
+``--cpus`` CPUs (each actor's ``halfcar-train worker`` on one thread); ``halfcar-train train``
+runs on all cores. Also reported: Ray's overhead per generation (``ray.csv``: the driver's wait
+minus the slowest actor's time) and the driver's breeding time per generation (the Python GA
+port). Prints a Markdown table; ``--json FILE`` writes the rows.
 """
 
 from __future__ import annotations
@@ -17,97 +22,145 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from datetime import datetime, timezone
+from pathlib import Path
 
 import numpy as np
 
 from halfcar_gym._server import find_train_binary
-from halfcar_gym.neuro import LocalBackend, Preset, effective_config
+from halfcar_gym.neuro import Ga, Preset, Rng
 
 
-def generations(backend, cfg, preset, genes, n):
-    walls = []
-    for g in range(n + 1):
+def per_generation(log: Path) -> list[float]:
+    wall = [float(line.split(",")[7]) for line in log.read_text().splitlines()[1:]]
+    return [b - a for a, b in zip(wall[1:], wall[2:])]
+
+
+def rust_run(tb: str, pop: int, gens: int, out: Path) -> list[float]:
+    subprocess.run(
+        [tb, "train", "--population", str(pop), "--generations", str(gens), "--out", str(out), "-q", "--no-report"],
+        check=True,
+        capture_output=True,
+    )
+    return per_generation(out / "log.csv")
+
+
+def ray_run(backend, pop: int, gens: int, out: Path) -> tuple[list[float], list[float]]:
+    from halfcar_gym.train_ray import run
+
+    p = Preset.neuro()
+    p.ga.population, p.ga.generations = pop, gens
+    backend.timings.clear()
+    run(backend, p, seed=0, out=out, quiet=True, report=False)
+    overhead = [w - a for w, a, _ in backend.timings[1:gens]]
+    return per_generation(out / "log.csv"), overhead
+
+
+def breeding_seconds(pop: int, n: int = 5) -> float:
+    p = Preset.neuro()
+    p.ga.population = pop
+    genes = p.arch.genes(9)
+    Rng(0).next_u64()  # the jump matrices, once per process
+    ga = Ga.new(p.ga, genes, 0, [[0.0] * genes])
+    fit = list(np.random.default_rng(0).random(pop))
+    t = []
+    for _ in range(n):
         t0 = time.perf_counter()
-        backend.evaluate(cfg, preset.arch, preset.roads, genes, 1000 + g)
-        if g:  # the first call starts the servers
-            walls.append(time.perf_counter() - t0)
-    return walls
+        ga.evolve(fit)
+        ga.decoded()
+        t.append(time.perf_counter() - t0)
+    return statistics.median(t)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--generations", type=int, default=5)
-    ap.add_argument("--spin", default="0.002,0", help="comma-separated client/server spin times to compare, s")
-    ap.add_argument("--actors", default="1,2")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--populations", default="64,512", help="comma-separated GA populations (default preset: 64)")
+    ap.add_argument("--generations", default="30,8", help="generations per run, one per population")
+    ap.add_argument("--actors", type=int, default=2)
+    ap.add_argument("--cpus", type=int, default=os.cpu_count() or 2, help="CPUs of the local Ray cluster")
     ap.add_argument("--json", help="write the rows as JSON")
     a = ap.parse_args()
     import ray
 
     from halfcar_gym.distributed import RayBackend
 
-    p = Preset.neuro()
-    cfg = p.train_config(effective_config(None, []))
-    od = 9
-    genes = np.random.default_rng(0).normal(0, 0.3, (p.ga.population, p.arch.genes(od)))
-    steps = round(p.train_duration / p.train_dt)
-    car_steps = p.ga.population * p.roads * steps
+    tb = find_train_binary()
+    if tb is None:
+        sys.exit("halfcar-train is not built (cargo build --release)")
+    pops = [int(x) for x in a.populations.split(",")]
+    gens = [int(x) for x in a.generations.split(",")]
+    gens += [gens[-1]] * (len(pops) - len(gens))
+    started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    temp = tempfile.mkdtemp(prefix="halfcar-ray-")
+    ray.init(num_cpus=a.cpus, include_dashboard=False, log_to_driver=False, _temp_dir=temp)
     rows = []
-
-    def row(name: str, walls: list[float], overhead: list[float] | None = None) -> None:
-        med = statistics.median(walls)
-        rows.append(
-            {
-                "evaluator": name,
-                "wall_s_median": med,
-                "car_steps_per_s": car_steps / med,
-                "ray_overhead_s_median": statistics.median(overhead) if overhead else None,
-            }
-        )
-        print(f"{name}: {med:.3f} s/generation, {car_steps / med / 1e6:.2f} M car-steps/s", file=sys.stderr)
-
-    spins = [float(s) for s in a.spin.split(",")]
-    for spin in spins:
-        b = LocalBackend(spin=spin)
-        row(f"one process, no Ray (spin {spin * 1e3:g} ms)", generations(b, cfg, p, genes, a.generations))
-        b.close()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        for spin in spins:
-            for n in [int(x) for x in a.actors.split(",")]:
-                b = RayBackend(n, spin=spin)
-                w = generations(b, cfg, p, genes, a.generations)
-                t = b.timings[-a.generations :]
-                row(f"Ray, {n} actor{'s' if n > 1 else ''} (spin {spin * 1e3:g} ms)", w, [x[0] - x[1] for x in t])
-                b.close()
+        backend = RayBackend(a.actors, num_cpus=1)
+        try:
+            for pop, g in zip(pops, gens):
+                rust, rayw, over = [], [], []
+                with tempfile.TemporaryDirectory() as d:
+                    ray_run(backend, pop, 3, Path(d) / "warm")  # actors and workers started
+                    for r in range(a.repeats):
+                        rust.append(statistics.median(rust_run(tb, pop, g, Path(d) / f"rust{r}")))
+                        w, o = ray_run(backend, pop, g, Path(d) / f"ray{r}")
+                        rayw.append(statistics.median(w))
+                        over += o
+                        print(
+                            f"population {pop}, round {r + 1}: in-process {rust[-1] * 1e3:.1f} ms, "
+                            f"train_ray {rayw[-1] * 1e3:.1f} ms per generation",
+                            file=sys.stderr,
+                        )
+                steps = round(3.0 / 0.002)
+                car_steps = pop * 8 * steps
+                rr, rw = statistics.median(rust), statistics.median(rayw)
+                rows.append(
+                    {
+                        "population": pop,
+                        "generations": g,
+                        "repeats": a.repeats,
+                        "in_process_s": rr,
+                        "train_ray_s": rw,
+                        "ratio": rr / rw,
+                        "ratios_per_round": [x / y for x, y in zip(rust, rayw)],
+                        "in_process_car_steps_per_s": car_steps / rr,
+                        "train_ray_car_steps_per_s": car_steps / rw,
+                        "ray_overhead_s": statistics.median(over) if over else None,
+                        "breeding_s": breeding_seconds(pop),
+                    }
+                )
+        finally:
+            backend.close()
     finally:
         ray.shutdown()
-    tb = find_train_binary()
-    if tb:
-        with tempfile.TemporaryDirectory() as d:
-            subprocess.run(
-                [tb, "train", "--generations", str(a.generations + 1), "--out", d, "-q", "--no-report"],
-                check=True,
-                capture_output=True,
-            )
-            wall = [float(line.split(",")[7]) for line in open(os.path.join(d, "log.csv")).read().splitlines()[1:]]
-            per = [b - c for b, c in zip(wall[1:], wall[:-1])]
-            row("Rust halfcar-train, in-process (2 threads)", per)
+        shutil.rmtree(temp, ignore_errors=True)
     print(
-        f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; {car_steps} car-steps per generation\n"
+        f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; started {started}; "
+        f"train_ray: {a.actors} actors × 1 CPU on a local Ray cluster of {a.cpus} CPUs; medians of "
+        f"{a.repeats} interleaved rounds\n"
     )
-    print("| evaluator | s / generation (median) | car-steps/s | Ray overhead / generation |")
-    print("|---|---|---|---|")
+    print(
+        "| population | halfcar-train train s/gen | train_ray s/gen | train_ray / in-process throughput "
+        "| per round | Ray overhead / gen | Python breeding / gen |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        oh = f"{r['ray_overhead_s_median'] * 1e3:.1f} ms" if r["ray_overhead_s_median"] is not None else "-"
-        print(f"| {r['evaluator']} | {r['wall_s_median']:.3f} | {r['car_steps_per_s'] / 1e6:.2f} M | {oh} |")
+        per = ", ".join(f"{x:.2f}" for x in r["ratios_per_round"])
+        oh = f"{r['ray_overhead_s'] * 1e3:.1f} ms" if r["ray_overhead_s"] is not None else "-"
+        print(
+            f"| {r['population']} | {r['in_process_s']:.4f} | {r['train_ray_s']:.4f} | {100 * r['ratio']:.0f} % "
+            f"| {per} | {oh} | {r['breeding_s'] * 1e3:.1f} ms |"
+        )
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"car_steps_per_generation": car_steps, "rows": rows}, f, indent=2)
+            json.dump({"started": started, "rows": rows}, f, indent=2)
     return 0
 
 

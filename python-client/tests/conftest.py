@@ -1,5 +1,6 @@
 """Shared fixtures: a real ``halfcar-env serve`` per test that needs one, unique names, and a
-session-end check that no server process and no shared-memory resource of this run is left."""
+session-end check that no server or worker process (``halfcar-env``, ``halfcar-train worker``)
+and no shared-memory resource of this run is left."""
 
 from __future__ import annotations
 
@@ -76,7 +77,7 @@ def cleanup_dead_nodes() -> None:
 
 
 def my_processes() -> list[str]:
-    out = subprocess.run(["pgrep", "-af", "halfcar-env"], capture_output=True, text=True).stdout
+    out = subprocess.run(["pgrep", "-af", "halfcar-env|halfcar-train worker"], capture_output=True, text=True).stdout
     return [line for line in out.splitlines() if any(p in line for p in MY_PREFIXES)]
 
 

@@ -283,6 +283,56 @@ def test_driver_reports_config_errors_by_key(tmp_path: Path) -> None:
         LocalBackend().config(None, ["road.bogus=1"])
 
 
+def test_the_rust_worker_gives_the_numpy_port_s_numbers(tmp_path: Path) -> None:
+    """`halfcar-train worker` (the Ray actors' evaluator) against the numpy forward pass on a
+    private env server: the same J̄ of every individual, per-car held-out J and env spec, to the
+    bit; a malformed request is answered with an error naming the field."""
+    from halfcar_gym._worker import RustWorker, WorkerError
+    from halfcar_gym.neuro import NativeWorker, Worker
+
+    train_bin()
+    p = small_preset()
+    cfg = p.train_config(effective_config(None, []))
+    genes = np.random.default_rng(1).normal(0, 0.3, (6, p.arch.genes(9)))
+    native, ref = NativeWorker(threads=2), Worker()
+    try:
+        assert native.evaluate(cfg, p.arch, p.roads, genes, 77)[0] == ref.evaluate(cfg, p.arch, p.roads, genes, 77)[0]
+        # a chunk of the generation gives its individuals' numbers (how the actors split it)
+        assert native.evaluate(cfg, p.arch, p.roads, genes[2:5], 77)[0] == ref.evaluate(
+            cfg, p.arch, p.roads, genes, 77
+        )[0][2:5]
+        ecfg = p.eval_config(effective_config(None, ["sim.duration=2"]))
+        assert native.heldout(ecfg, p.arch, genes[0], 8, 5) == ref.heldout(ecfg, p.arch, genes[0], 8, 5)
+        a, b = native.spec(cfg), ref.spec(cfg)
+        assert (a["obs_names"], a["obs_scales"], a["max_episode_steps"]) == (
+            b["obs_names"],
+            b["obs_scales"],
+            b["max_episode_steps"],
+        )
+        w = native.worker
+        assert isinstance(w, RustWorker)
+        with pytest.raises(WorkerError, match="expected"):
+            w.call({"op": "evaluate", "config": cfg, "arch": "joint:16", "roads": 4, "seed": 1, "individuals": 2})
+        assert w.call({"op": "ping"})[0]["threads"] == 2
+    finally:
+        native.close()
+        ref.close()
+
+
+def test_python_run_on_the_rust_worker_equals_halfcar_train_train(rust_run: Path, tmp_path: Path) -> None:
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", "--evaluator", "rust"]
+        + [*RUN, *SETS, "--out", str(tmp_path), "-q", "--no-report"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert log_without_wall(tmp_path / "log.csv") == log_without_wall(rust_run / "log.csv")
+    a, b = PolicyFile.read(rust_run), PolicyFile.read(tmp_path)
+    assert all(np.array_equal(x.params, y.params) for x, y in zip(a.nets, b.nets)) and a.heldout_j == b.heldout_j
+
+
 # ------------------------------------------------------------------------------------------ Ray
 
 
@@ -305,7 +355,10 @@ def ray_cluster() -> object:
 
 
 def _actor_servers_gone(pids: list[int]) -> bool:
-    out = subprocess.run(["pgrep", "-af", "halfcar-env serve"], capture_output=True, text=True).stdout
+    """No ``halfcar-env serve`` and no ``halfcar-train worker`` of these actors runs."""
+    out = subprocess.run(
+        ["pgrep", "-af", "halfcar-env serve|halfcar-train worker"], capture_output=True, text=True
+    ).stdout
     return not any(f"pyenv-{p}-" in line for line in out.splitlines() for p in pids)
 
 
@@ -356,10 +409,11 @@ def _generation(backend: object, cfg: dict, genes: np.ndarray) -> list[float]:
 def test_a_killed_actor_or_server_is_recovered_with_the_same_result(ray_cluster: object, victim: str) -> None:
     from halfcar_gym.distributed import RayBackend
 
-    genes = np.random.default_rng(0).normal(0, 0.3, (16, Arch("joint", (16,)).genes(9)))
+    # 256 individuals × 4 roads × 30 s (15000 steps): a generation of ~1-2 s on 2 actors at Rust speed
+    genes = np.random.default_rng(0).normal(0, 0.3, (256, Arch("joint", (16,)).genes(9)))
     backend = RayBackend(2, timeout=300)
     try:
-        cfg = _train_config(duration=12.0)  # 6000 steps: a generation of ~2 s on 2 actors
+        cfg = _train_config(duration=30.0)
         want = _generation(backend, cfg, genes)  # also starts both actors' servers
         before = backend.pids()
         servers = backend.server_pids()
@@ -385,7 +439,7 @@ def test_the_driver_gives_up_after_its_timeout(ray_cluster: object) -> None:
     from halfcar_gym.distributed import RayBackend
 
     genes = np.zeros((64, Arch("joint", (16,)).genes(9)))
-    cfg = _train_config()
+    cfg = _train_config(duration=60.0)  # longer than the timeout at Rust speed, even with warm actors
     backend = RayBackend(2, timeout=0.5)
     try:
         t0 = time.monotonic()

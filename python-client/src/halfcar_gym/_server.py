@@ -172,8 +172,9 @@ def _stop(proc: subprocess.Popen, grace: float = 2.0) -> None:
 
 
 class EmbeddedServer:
-    """A private ``halfcar-env serve --name NAME`` child, stopped by :meth:`stop`, by garbage
-    collection of this object or at interpreter exit."""
+    """A private ``halfcar-env serve --name NAME`` child (or ``binary command…``, another child
+    that prints ``ready`` when it serves), stopped by :meth:`stop`, by garbage collection of
+    this object or at interpreter exit."""
 
     def __init__(
         self,
@@ -184,20 +185,24 @@ class EmbeddedServer:
         startup_timeout: float = 10.0,
         extra_args: tuple[str, ...] = (),
         max_sessions: int = 2,
+        command: tuple[str, ...] | None = None,
     ) -> None:
         self.binary = binary or find_binary()
         self.name = name or unique_name()
-        args = [
-            self.binary,
-            "serve",
-            "--name",
-            self.name,
-            "--max-sessions",
-            str(int(max_sessions)),
-            "--max-cars",
-            str(max(int(num_envs), 1)),
-            *extra_args,
-        ]
+        if command is not None:  # another child that prints `ready` (``halfcar-train worker``)
+            args = [self.binary, *command, *extra_args]
+        else:
+            args = [
+                self.binary,
+                "serve",
+                "--name",
+                self.name,
+                "--max-sessions",
+                str(int(max_sessions)),
+                "--max-cars",
+                str(max(int(num_envs), 1)),
+                *extra_args,
+            ]
         parent = os.getpid()
         env = dict(os.environ)
         env.setdefault("IOX2_LOG_LEVEL", "Error")

@@ -1,20 +1,23 @@
 """Population evaluation on Ray actors (``pip install 'halfcar-gym[ray]'``).
 
-Each actor is a :class:`halfcar_gym.neuro.Worker`: a private ``halfcar-env serve`` process on
-its node and one :class:`~halfcar_gym.HalfCarVectorEnv` session per config and batch size on it. A
-generation is cut into contiguous chunks of individuals, one per actor; every chunk is a batch of
-``individuals × K`` cars with ``road.streams = K``, so every individual drives the same K roads
-(common random numbers) wherever it runs. A car's trajectory does not depend on its batch, and
-the network forward pass (:mod:`halfcar_gym.policy`) is per car, so an individual's J̄ is the
-same on one actor, on many, or in one process (:class:`halfcar_gym.neuro.LocalBackend`), to the
-bit.
+Each actor is a :class:`halfcar_gym.neuro.NativeWorker`: it owns a private ``halfcar-train worker``
+process on its node, which evaluates the actor's share of a generation with the Rust trainer's
+own evaluation code (``trainer/src/eval.rs``, the function ``halfcar-train train`` calls
+in-process) on as many threads as Ray gave the actor CPUs. The actor only ships genes to its
+worker and J values back (``evaluator="numpy"`` keeps the former path: a private
+``halfcar-env serve`` per actor and the numpy port of the forward pass, :class:`~halfcar_gym.neuro.Worker`).
+
+A generation is cut into contiguous chunks of individuals, one per actor; every individual drives
+the same K roads (common random numbers) wherever it runs, and a car's trajectory does not depend
+on its batch, so an individual's J̄ is the same on one actor, on many, in one process
+(:class:`halfcar_gym.neuro.LocalBackend`) or in ``halfcar-train train``, to the bit.
 
 Failures: actors are created with ``max_restarts`` and ``max_task_retries``, so an actor process
 killed mid-generation is restarted by Ray and its chunk re-run (an episode starts from a reset,
-so the result is the same). An actor whose ``halfcar-env`` server died starts a new one and re-runs
-the chunk itself. Every wait of the driver has a deadline (``timeout``) and says what it waited
-for. Actors are stateless between calls (each call carries the config, the network and the
-genes), so a restarted actor needs no re-configuration.
+so the result is the same). An actor whose worker (or env server) died starts a new one and
+re-runs the chunk itself. Every wait of the driver has a deadline (``timeout``) and says what it
+waited for. Actors are stateless between calls (each call carries the config, the network and
+the genes), so a restarted actor needs no re-configuration.
 
     import ray
     from halfcar_gym.distributed import RayBackend
@@ -32,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .errors import HalfCarError, HalfCarTimeoutError
-from .neuro import Worker
+from .neuro import NativeWorker, Worker
 from .policy import Arch
 
 try:
@@ -49,11 +52,16 @@ class RayBackend:
         actors: number of actors (default: the cluster's CPUs).
         binary: path of ``halfcar-env`` on the worker nodes (default: each node's own search:
             ``HALFCAR_ENV_BIN``, ``PATH``, the workspace's ``target/``).
+        train_binary: path of ``halfcar-train`` on the worker nodes (default: ``HALFCAR_TRAIN_BIN``,
+            ``PATH``, the workspace's ``target/``).
+        evaluator: ``"rust"`` (a ``halfcar-train worker`` per actor, the default) or ``"numpy"``
+            (a ``halfcar-env serve`` per actor and the numpy forward pass).
         timeout: seconds one call (a generation, a held-out episode) may take before the driver
             gives up with :class:`~halfcar_gym.errors.HalfCarTimeoutError` naming it.
         max_restarts: how often Ray restarts a dead actor and retries its task.
-        num_cpus: CPUs reserved per actor (one env server and one Python process each).
-        spin: seconds each actor and its server busy-poll for each other before blocking.
+        num_cpus: CPUs reserved per actor; a Rust worker runs that many evaluation threads.
+        spin: (``evaluator="numpy"``) seconds each actor and its server busy-poll for each other
+            before blocking.
             Default 0: an actor and its server are two processes, and with one actor per CPU
             (the default) a spinning peer takes the core the other needs (2-CPU machine, 2
             actors: 0.59 s per `neuro` generation without spinning, 0.79 s with 2 ms; with
@@ -69,6 +77,8 @@ class RayBackend:
         max_restarts: int = 3,
         num_cpus: float = 1.0,
         spin: float = 0.0,
+        train_binary: str | None = None,
+        evaluator: str = "rust",
     ) -> None:
         if not ray.is_initialized():
             raise HalfCarError(
@@ -78,8 +88,16 @@ class RayBackend:
         if n < 1:
             raise ValueError(f"actors = {n} is out of range: at least 1")
         self.timeout = timeout
-        cls = ray.remote(num_cpus=num_cpus, max_restarts=max_restarts, max_task_retries=max_restarts)(Worker)
-        self.actors = [cls.remote(binary, spin=spin) for _ in range(n)]
+        if evaluator not in ("rust", "numpy"):
+            raise ValueError(f"evaluator = {evaluator!r} is out of range: 'rust' or 'numpy'")
+        self.evaluator = evaluator
+        opts = {"num_cpus": num_cpus, "max_restarts": max_restarts, "max_task_retries": max_restarts}
+        if evaluator == "rust":
+            cls = ray.remote(**opts)(NativeWorker)
+            self.actors = [cls.remote(binary, train_binary, call_timeout=timeout) for _ in range(n)]
+        else:
+            cls = ray.remote(**opts)(Worker)
+            self.actors = [cls.remote(binary, spin=spin) for _ in range(n)]
         #: per :meth:`evaluate`: (wall seconds of the call, slowest actor's own seconds, cars)
         self.timings: list[tuple[float, float, int]] = []
 
@@ -125,7 +143,8 @@ class RayBackend:
         return self._get([a.pid.remote() for a in self.actors], "the actors' pids")
 
     def server_pids(self) -> list[list[int]]:
-        """Per actor, the process id of its ``halfcar-env serve`` (a list: empty before its first call)."""
+        """Per actor, the process id of its worker (``halfcar-train worker``, or ``halfcar-env serve``
+        with ``evaluator="numpy"``; a list: empty before its first call)."""
         return self._get([a.server_pids.remote() for a in self.actors], "the servers' pids")
 
     def close(self) -> None:

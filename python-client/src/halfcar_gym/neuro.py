@@ -57,35 +57,124 @@ def _round_half_away(x: float) -> int:
     return int(math.copysign(r, x))
 
 
+def _xoshiro_step(s: list[int]) -> list[int]:
+    """xoshiro256++'s state transition (no output), on Python ints."""
+    s0, s1, s2, s3 = s
+    t = (s1 << 17) & M64
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = ((s3 << 45) | (s3 >> 19)) & M64
+    return [s0, s1, s2, s3]
+
+
+#: draws per refill of :class:`Rng`'s buffer: ``_LANES`` interleaved stretches of ``_STEPS``
+_LANES, _STEPS = 128, 128
+_jumps: list[np.ndarray] = []
+
+
+def _bits(s: Sequence[int]) -> np.ndarray:
+    return np.unpackbits(np.array(s, dtype="<u8").view(np.uint8), bitorder="little").astype(np.float64)
+
+
+def _jump_matrices() -> list[np.ndarray]:
+    """``T^(_STEPS·2^j)`` over GF(2) for the lanes' starting states (``T``: one step of the
+    generator, linear in the 256 state bits); computed once per process."""
+    if not _jumps:
+        cols = []
+        for b in range(256):
+            e = [0, 0, 0, 0]
+            e[b // 64] = 1 << (b % 64)
+            cols.append(_bits(_xoshiro_step(e)))
+        p = np.array(cols).T  # column b: the image of bit b
+        steps = 1
+        while steps < _STEPS:
+            p = (p @ p) % 2
+            steps *= 2
+        lanes = 1
+        while lanes < _LANES:
+            _jumps.append(p)
+            p = (p @ p) % 2
+            lanes *= 2
+    return _jumps
+
+
 class Rng:
-    """xoshiro256++ seeded by SplitMix64, the GA's generator (``ga::Rng``): same seed, same draws."""
+    """xoshiro256++ seeded by SplitMix64, the GA's generator (``ga::Rng``): same seed, same draws.
+
+    The draws are made in bulk, ``_LANES × _STEPS`` at a time, with numpy: the generator is
+    linear over GF(2), so the states ``_STEPS`` draws apart are jumps of the current one, and the
+    lanes then step side by side. The sequence is the plain generator's, draw for draw (the
+    GA's breeding is most of a Python generation's cost otherwise); :attr:`s` is the state after
+    the draws taken so far, as if drawn one by one."""
 
     def __init__(self, seed: int = 0, state: Sequence[int] | None = None) -> None:
         if state is not None:
-            self.s = [int(v) & M64 for v in state]
-            return
-        z = seed & M64
-        self.s = []
-        for _ in range(4):
-            z = (z + GAMMA) & M64
-            self.s.append(mix64(z))
+            base = [int(v) & M64 for v in state]
+        else:
+            z = seed & M64
+            base = []
+            for _ in range(4):
+                z = (z + GAMMA) & M64
+                base.append(mix64(z))
+        self._end = base  # the state after the buffered draws
+        self._starts: list[list[int]] = []  # each lane's starting state
+        self._u64: list[int] = []
+        self._uni: list[float] = []
+        self._pos = 0
+
+    @property
+    def s(self) -> list[int]:
+        """The generator's state after the draws taken so far."""
+        if self._pos >= len(self._u64):
+            return list(self._end)
+        lane, r = divmod(self._pos, _STEPS)
+        st = list(self._starts[lane])
+        for _ in range(r):
+            st = _xoshiro_step(st)
+        return st
+
+    def _refill(self) -> None:
+        base = self._end
+        b = _bits(base)[:, None]
+        for p in _jump_matrices():
+            b = np.hstack([b, (p @ b) % 2])
+        packed = np.ascontiguousarray(np.packbits(b.T.astype(np.uint8), axis=1, bitorder="little")).view("<u8")
+        s0, s1, s2, s3 = (packed[:, i].astype(np.uint64) for i in range(4))
+        self._starts = packed.tolist()
+        out = np.empty((_STEPS, _LANES), dtype=np.uint64)
+        for m in range(_STEPS):
+            x = s0 + s3
+            out[m] = ((x << 23) | (x >> 41)) + s0
+            t = s1 << 17
+            s2 ^= s0
+            s3 ^= s1
+            s1 ^= s2
+            s0 ^= s3
+            s2 ^= t
+            s3 = (s3 << 45) | (s3 >> 19)
+        seq = out.T.reshape(-1)
+        self._end = [int(s0[-1]), int(s1[-1]), int(s2[-1]), int(s3[-1])]
+        self._u64 = seq.tolist()
+        self._uni = ((seq >> 11).astype(np.float64) * (1.0 / 9_007_199_254_740_992.0)).tolist()
+        self._pos = 0
 
     def next_u64(self) -> int:
-        s = self.s
-        x = (s[0] + s[3]) & M64
-        result = ((((x << 23) | (x >> 41)) & M64) + s[0]) & M64
-        t = (s[1] << 17) & M64
-        s[2] ^= s[0]
-        s[3] ^= s[1]
-        s[1] ^= s[2]
-        s[0] ^= s[3]
-        s[2] ^= t
-        s[3] = ((s[3] << 45) | (s[3] >> 19)) & M64
-        return result
+        if self._pos >= len(self._u64):
+            self._refill()
+        v = self._u64[self._pos]
+        self._pos += 1
+        return v
 
     def uniform(self) -> float:
         """Uniform in [0, 1) with 53 bits."""
-        return (self.next_u64() >> 11) * (1.0 / 9_007_199_254_740_992.0)
+        if self._pos >= len(self._u64):
+            self._refill()
+        v = self._uni[self._pos]
+        self._pos += 1
+        return v
 
     def below(self, n: int) -> int:
         """Uniform integer in ``0..n`` (Lemire's multiply)."""
@@ -543,6 +632,114 @@ class Worker:
             self.pool = None
 
 
+def arch_spec(arch: Arch) -> str:
+    """``halfcar-train --arch`` form of ``arch``: ``joint:16``, ``per_axle:10,3``, ``linear``."""
+    if arch.kind == "linear_gain":
+        return "linear"
+    return f"{arch.kind}:{','.join(str(h) for h in arch.hidden)}"
+
+
+class NativeWorker:
+    """Evaluation by a private ``halfcar-train worker`` process (:class:`halfcar_gym._worker.RustWorker`):
+    the body of a Ray actor of :class:`halfcar_gym.distributed.RayBackend`. Same methods and
+    results as :class:`Worker`, but the episodes run in Rust with the in-process trainer's code
+    (``eval::evaluate_genes``), so this process only ships genes and receives J values.
+
+    ``threads``: the worker's evaluation threads (default: the CPUs Ray assigned to this actor,
+    else 1). ``binary``: ``halfcar-env`` for :meth:`config`; ``train_binary``: ``halfcar-train``.
+    """
+
+    def __init__(
+        self,
+        binary: str | None = None,
+        train_binary: str | None = None,
+        threads: int | None = None,
+        call_timeout: float = 600.0,
+    ) -> None:
+        self.binary = binary
+        self.train_binary = train_binary
+        self.threads = threads if threads is not None else _assigned_cpus()
+        self.call_timeout = call_timeout
+        self.worker: Any = None
+
+    def pid(self) -> int:
+        import os
+
+        return os.getpid()
+
+    def server_pids(self) -> list[int]:
+        """The pid of this actor's ``halfcar-train worker`` (empty before the first call)."""
+        return [] if self.worker is None else [self.worker.pid]
+
+    def _retry(self, fn: Any) -> Any:
+        """Runs ``fn(worker)``; when the worker died meanwhile, starts a new one and runs it again
+        (an evaluation starts every episode from a reset, so the result is the same)."""
+        from ._worker import RustWorker
+        from .errors import HalfCarTimeoutError, ServerGoneError
+
+        for attempt in range(3):
+            if self.worker is None:
+                self.worker = RustWorker(self.train_binary, threads=self.threads, timeout=self.call_timeout)
+            try:
+                return fn(self.worker)
+            except (ServerGoneError, HalfCarTimeoutError):
+                if attempt == 2:
+                    raise
+                self.worker.close()
+                self.worker = None
+        raise AssertionError("unreachable")
+
+    def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:
+        return effective_config(config_file, sets, self.binary)
+
+    def spec(self, config: dict[str, Any]) -> dict[str, Any]:
+        return self._retry(lambda w: w.call({"op": "spec", "config": config})[0]["spec"])
+
+    def evaluate(
+        self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int
+    ) -> tuple[list[float], float]:
+        """J̄ of each row of ``genes`` on ``roads`` roads from ``seed``, and the seconds this
+        call took in the actor (the worker's evaluation plus the request's round trip)."""
+        import time
+
+        t0 = time.perf_counter()
+        genes = np.asarray(genes, dtype=np.float64)
+        head = {
+            "op": "evaluate",
+            "config": config,
+            "arch": arch_spec(arch),
+            "roads": int(roads),
+            "seed": int(seed),
+            "individuals": len(genes),
+        }
+        js = self._retry(lambda w: w.call(head, genes)[1])
+        return js.tolist(), time.perf_counter() - t0
+
+    def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]:
+        """Per-car J of one individual's networks on ``cars`` cars from ``seed`` (car i on
+        stream seed + i)."""
+        head = {"op": "heldout", "config": config, "arch": arch_spec(arch), "cars": int(cars), "seed": int(seed)}
+        return self._retry(lambda w: w.call(head, np.asarray(genes, dtype=np.float64))[1]).tolist()
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+
+def _assigned_cpus() -> int:
+    """The CPUs Ray assigned to the calling actor (rounded, at least 1); 1 outside Ray."""
+    try:
+        import ray
+
+        if ray.is_initialized():
+            cpus = ray.get_runtime_context().get_assigned_resources().get("CPU", 1.0)
+            return max(int(round(cpus)), 1)
+    except Exception:  # noqa: BLE001 - no Ray, or not in an actor
+        pass
+    return 1
+
+
 def effective_config(config_file: str | None, sets: Sequence[str], binary: str | None = None) -> dict[str, Any]:
     """Runs ``halfcar-env config`` and returns the effective config (defaults, then the file,
     then each ``--set``), or raises :class:`~halfcar_gym.errors.ConfigError` with its message."""
@@ -578,10 +775,29 @@ class Backend(Protocol):
 
 
 class LocalBackend:
-    """Everything in this process, on one private server (the single-process reference)."""
+    """Everything in this process, on one private server (the single-process reference):
+    ``evaluator="numpy"`` steps a ``halfcar-env serve`` with the numpy forward pass,
+    ``"rust"`` hands each generation to one ``halfcar-train worker`` on ``threads`` threads."""
 
-    def __init__(self, binary: str | None = None, batch: int = 64, spin: float = 0.002) -> None:
-        self.worker = Worker(binary, spin=spin)
+    def __init__(
+        self,
+        binary: str | None = None,
+        batch: int = 64,
+        spin: float = 0.002,
+        evaluator: str = "numpy",
+        train_binary: str | None = None,
+        threads: int | None = None,
+    ) -> None:
+        if evaluator not in ("rust", "numpy"):
+            raise ValueError(f"evaluator = {evaluator!r} is out of range: 'rust' or 'numpy'")
+        self.worker: Worker | NativeWorker
+        if evaluator == "rust":
+            import os
+
+            self.worker = NativeWorker(binary, train_binary, threads=threads or os.cpu_count() or 1)
+            batch = 1 << 30  # the worker splits a generation over its threads itself
+        else:
+            self.worker = Worker(binary, spin=spin)
         self.batch = batch
 
     def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]:

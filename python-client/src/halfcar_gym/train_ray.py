@@ -2,7 +2,9 @@
 
 The same run as ``halfcar-train train`` (same GA, presets, seeds, roads, fitness, finalists and
 held-out roads; :mod:`halfcar_gym.neuro`), with each generation's individuals evaluated on Ray
-actors (:mod:`halfcar_gym.distributed`), and the same output folder:
+actors (:mod:`halfcar_gym.distributed`; each actor drives a ``halfcar-train worker`` that runs the
+Rust trainer's own evaluation, the driver breeds with the Python port of the GA), and the same
+output folder:
 
 * ``log.csv`` — one row per generation (the Rust trainer's columns; with the same seed and
   settings the same numbers but ``wall_s``),
@@ -311,7 +313,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="auto",
         help="Ray cluster address (`auto`: the running cluster, else a new local one; `local`: no Ray, this process)",
     )
-    ap.add_argument("--actors", type=int, help="Ray actors, one env server each (default: the cluster's CPUs)")
+    ap.add_argument(
+        "--actors", type=int, help="Ray actors, one worker each (default: the cluster's CPUs / --cpus-per-actor)"
+    )
     ap.add_argument("--preset", default="neuro", choices=["neuro", "paper"], help="GA preset (as halfcar-train train)")
     ap.add_argument("--config", help="TOML config file")
     ap.add_argument(
@@ -335,6 +339,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument(
         "--binary", help="path of halfcar-env on every node (default: HALFCAR_ENV_BIN, PATH, the workspace's target/)"
+    )
+    ap.add_argument(
+        "--train-binary",
+        help="path of halfcar-train on every node (default: HALFCAR_TRAIN_BIN, PATH, the workspace's target/)",
+    )
+    ap.add_argument(
+        "--evaluator",
+        choices=["rust", "numpy"],
+        help="who runs the episodes: `rust` (a halfcar-train worker per actor, the trainer's own evaluation; "
+        "default on Ray) or `numpy` (a halfcar-env server and the numpy forward pass; default with --address local)",
+    )
+    ap.add_argument(
+        "--cpus-per-actor",
+        type=float,
+        default=1.0,
+        help="CPUs Ray reserves per actor; its Rust worker runs that many threads (default 1)",
     )
     ap.add_argument(
         "--timeout", type=float, default=600.0, help="seconds a generation may take before the driver gives up"
@@ -369,7 +389,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     started_ray = False
     try:
         if a.address == "local":
-            backend = LocalBackend(a.binary, spin=0.002 if a.spin is None else a.spin)
+            backend = LocalBackend(
+                a.binary,
+                spin=0.002 if a.spin is None else a.spin,
+                evaluator=a.evaluator or "numpy",
+                train_binary=a.train_binary,
+            )
         else:
             import ray
 
@@ -382,7 +407,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                     raise
                 ray.init(log_to_driver=False)  # no cluster running: a local one on this machine
             started_ray = True
-            backend = RayBackend(a.actors, binary=a.binary, timeout=a.timeout, spin=0.0 if a.spin is None else a.spin)
+            backend = RayBackend(
+                a.actors,
+                binary=a.binary,
+                timeout=a.timeout,
+                spin=0.0 if a.spin is None else a.spin,
+                num_cpus=a.cpus_per_actor,
+                train_binary=a.train_binary,
+                evaluator=a.evaluator or "rust",
+            )
         try:
             s = run(
                 backend,

@@ -93,6 +93,50 @@ def test_seeds_and_rng_are_the_rust_ones() -> None:
     assert train_seed(0, 0) != train_seed(0, 1) and train_seed(0, 0) < 1 << 61
 
 
+def _plain_xoshiro(state: list[int], n: int) -> tuple[list[int], list[int]]:
+    """n draws of xoshiro256++ one by one (the reference of the bulk generator) and the state after."""
+    from halfcar_gym.neuro import M64, _xoshiro_step
+
+    out = []
+    s = list(state)
+    for _ in range(n):
+        x = (s[0] + s[3]) & M64
+        out.append(((((x << 23) | (x >> 41)) & M64) + s[0]) & M64)
+        s = _xoshiro_step(s)
+    return out, s
+
+
+def test_the_bulk_generator_is_the_plain_one_draw_for_draw() -> None:
+    """Rng draws in blocks of lanes (GF(2) jumps); the sequence and the state after any number of
+    draws (a checkpoint) are the plain generator's, across block boundaries, and the vectorised
+    mutation consumes the draws the per-gene loop would."""
+    import math
+
+    from halfcar_gym.neuro import _LANES, _STEPS
+
+    block = _LANES * _STEPS
+    for k in (0, 1, _STEPS - 1, _STEPS, block - 1, block, block + 1, 2 * block + 5):
+        r = Rng(3)
+        first = [r.next_u64() for _ in range(min(k, 3))] + r.u64s(max(k - 3, 0)).tolist()
+        want, state = _plain_xoshiro(Rng(3).s, k)
+        assert first == want and r.s == state, k
+        assert Rng(state=r.s).next_u64() == r.next_u64(), k
+    rng = np.random.default_rng(0)
+    for trial in range(50):
+        seed, n, p = int(rng.integers(1 << 62)), int(rng.integers(1, 300)), float(rng.choice([0.01, 0.1, 0.5, 1.0]))
+        a, ref = Rng(seed), Rng(seed)
+        skip = int(rng.integers(0, 3000))
+        a.u64s(skip), ref.u64s(skip)
+        x = rng.normal(size=n)
+        y = [float(v) for v in x]
+        a.mutate_real(x, p, 0.2)
+        for i in range(n):
+            if ref.chance(p):
+                y[i] += 0.2 * ref.normal()
+        assert x.tolist() == y and a.s == ref.s, trial
+    assert math.isfinite(Rng(1).normal())
+
+
 def test_ga_keeps_elites_and_is_deterministic() -> None:
     cfg = GaConfig(population=20, generations=10, elites=2, mutation_prob=1.0)
 

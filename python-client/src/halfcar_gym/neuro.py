@@ -70,45 +70,80 @@ def _xoshiro_step(s: list[int]) -> list[int]:
     return [s0, s1, s2, s3]
 
 
-#: draws per refill of :class:`Rng`'s buffer: ``_LANES`` interleaved stretches of ``_STEPS``
-_LANES, _STEPS = 128, 128
-_jumps: list[np.ndarray] = []
+#: :class:`Rng` draws ``_LANES × _STEPS`` values at a time: ``_LANES`` consecutive stretches of
+#: ``_STEPS`` draws, stepped side by side
+_LANES, _STEPS = 2048, 16
+_jump_cache: dict[str, Any] = {}
 
 
-def _bits(s: Sequence[int]) -> np.ndarray:
-    return np.unpackbits(np.array(s, dtype="<u8").view(np.uint8), bitorder="little").astype(np.float64)
+def _to_bits(states: np.ndarray) -> np.ndarray:
+    """``(k, 4)`` uint64 states → ``(256, k)`` float32 bit columns (bit ``64·w + b`` of word w)."""
+    b = np.unpackbits(np.ascontiguousarray(states, dtype="<u8").view(np.uint8), axis=1, bitorder="little")
+    return np.ascontiguousarray(b.T, dtype=np.float32)
 
 
-def _jump_matrices() -> list[np.ndarray]:
-    """``T^(_STEPS·2^j)`` over GF(2) for the lanes' starting states (``T``: one step of the
-    generator, linear in the 256 state bits); computed once per process."""
-    if not _jumps:
-        cols = []
+def _from_bits(bits: np.ndarray) -> np.ndarray:
+    """``(256, k)`` 0/1 columns → ``(k, 4)`` uint64 states."""
+    packed = np.packbits(bits.T.astype(np.uint8), axis=1, bitorder="little")
+    return np.ascontiguousarray(packed).view("<u8").astype(np.uint64)
+
+
+def _byte_tables(p: np.ndarray) -> np.ndarray:
+    """``(32, 256, 4)`` tables of the GF(2) matrix ``p``: entry ``[j, v]`` is the image of byte
+    ``j`` of the state having value ``v`` (the XOR of the columns of its set bits), so the image of
+    a state is the XOR of 32 table rows ("four Russians")."""
+    cols = _from_bits(p).reshape(32, 8, 4)  # column 8j + k: the image of bit k of byte j
+    tab = np.zeros((32, 256, 4), dtype=np.uint64)
+    v = np.arange(256)
+    for k in range(8):
+        tab[:, ((v >> k) & 1).astype(bool), :] ^= cols[:, k, None, :]
+    return tab
+
+
+def _apply(tab: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """The images of ``(k, 4)`` states under the matrix of ``tab`` (:func:`_byte_tables`)."""
+    by = np.ascontiguousarray(states, dtype="<u8").view(np.uint8)
+    acc = tab[0][by[:, 0]]
+    for j in range(1, 32):
+        acc ^= tab[j][by[:, j]]
+    return acc
+
+
+def _jumps() -> dict[str, Any]:
+    """The generator's transition ``T`` is linear over GF(2) in the 256 state bits; the powers
+    ``T^(_STEPS·2^j)`` (``doubling``, to spread the first block's lanes) and the byte tables of
+    ``T^(_LANES·_STEPS)`` (``block``: the lane starts of the next block from this one's), once
+    per process. The float32 matmuls are exact here (sums of at most 256 ones)."""
+    if not _jump_cache:
+        cols = np.zeros((256, 256), dtype=np.float32)
         for b in range(256):
             e = [0, 0, 0, 0]
             e[b // 64] = 1 << (b % 64)
-            cols.append(_bits(_xoshiro_step(e)))
-        p = np.array(cols).T  # column b: the image of bit b
+            cols[:, b] = _to_bits(np.array([_xoshiro_step(e)], dtype=np.uint64))[:, 0]
+        p = cols
         steps = 1
         while steps < _STEPS:
             p = (p @ p) % 2
             steps *= 2
+        doubling = []
         lanes = 1
         while lanes < _LANES:
-            _jumps.append(p)
+            doubling.append(p)
             p = (p @ p) % 2
             lanes *= 2
-    return _jumps
+        _jump_cache["doubling"], _jump_cache["block"] = doubling, _byte_tables(p)
+    return _jump_cache
 
 
 class Rng:
     """xoshiro256++ seeded by SplitMix64, the GA's generator (``ga::Rng``): same seed, same draws.
 
-    The draws are made in bulk, ``_LANES × _STEPS`` at a time, with numpy: the generator is
-    linear over GF(2), so the states ``_STEPS`` draws apart are jumps of the current one, and the
-    lanes then step side by side. The sequence is the plain generator's, draw for draw (the
-    GA's breeding is most of a Python generation's cost otherwise); :attr:`s` is the state after
-    the draws taken so far, as if drawn one by one."""
+    The draws are made in bulk with numpy: the lanes of a block start ``_STEPS`` draws apart
+    (jumps of the generator, which is linear over GF(2)) and step side by side; the sequence is
+    the plain generator's, draw for draw. Once evaluation runs at Rust speed, breeding in pure
+    Python was most of a distributed generation. :attr:`s` is the state after the draws taken so
+    far, as if drawn one by one. The GA takes runs of draws at once (:meth:`u64s`,
+    :meth:`uniforms`, :meth:`mutate_real`)."""
 
     def __init__(self, seed: int = 0, state: Sequence[int] | None = None) -> None:
         if state is not None:
@@ -119,31 +154,42 @@ class Rng:
             for _ in range(4):
                 z = (z + GAMMA) & M64
                 base.append(mix64(z))
-        self._end = base  # the state after the buffered draws
-        self._starts: list[list[int]] = []  # each lane's starting state
-        self._u64: list[int] = []
-        self._uni: list[float] = []
+        self._base = base
+        self._x = np.zeros(0, dtype=np.uint64)  # buffered draws
+        self._u = np.zeros(0, dtype=np.float64)  # the same as uniforms in [0, 1)
         self._pos = 0
+        #: (offset in the buffer, (lanes, 4) lane starts) of each buffered block
+        self._blocks: list[tuple[int, np.ndarray]] = []
+        self._next_starts: np.ndarray | None = None  # lane starts of the next block
 
     @property
     def s(self) -> list[int]:
         """The generator's state after the draws taken so far."""
-        if self._pos >= len(self._u64):
-            return list(self._end)
-        lane, r = divmod(self._pos, _STEPS)
-        st = list(self._starts[lane])
-        for _ in range(r):
-            st = _xoshiro_step(st)
-        return st
+        for off, starts in reversed(self._blocks):
+            if off <= self._pos:
+                lane, r = divmod(self._pos - off, _STEPS)
+                if lane >= _LANES:
+                    break
+                st = [int(v) for v in starts[lane]]
+                for _ in range(r):
+                    st = _xoshiro_step(st)
+                return st
+        if self._next_starts is None:
+            return list(self._base)
+        return [int(v) for v in self._next_starts[0]]
 
-    def _refill(self) -> None:
-        base = self._end
-        b = _bits(base)[:, None]
-        for p in _jump_matrices():
-            b = np.hstack([b, (p @ b) % 2])
-        packed = np.ascontiguousarray(np.packbits(b.T.astype(np.uint8), axis=1, bitorder="little")).view("<u8")
-        s0, s1, s2, s3 = (packed[:, i].astype(np.uint64) for i in range(4))
-        self._starts = packed.tolist()
+    def _block(self) -> tuple[np.ndarray, np.ndarray]:
+        """The next ``_LANES × _STEPS`` draws and their lane starts."""
+        j = _jumps()
+        if self._next_starts is None:
+            b = _to_bits(np.array([self._base], dtype=np.uint64))
+            for p in j["doubling"]:
+                b = np.hstack([b, (p @ b) % 2])
+            starts = _from_bits(b)
+        else:
+            starts = self._next_starts
+        self._next_starts = _apply(j["block"], starts)
+        s0, s1, s2, s3 = (starts[:, i].copy() for i in range(4))
         out = np.empty((_STEPS, _LANES), dtype=np.uint64)
         for m in range(_STEPS):
             x = s0 + s3
@@ -155,26 +201,80 @@ class Rng:
             s0 ^= s3
             s2 ^= t
             s3 = (s3 << 45) | (s3 >> 19)
-        seq = out.T.reshape(-1)
-        self._end = [int(s0[-1]), int(s1[-1]), int(s2[-1]), int(s3[-1])]
-        self._u64 = seq.tolist()
-        self._uni = ((seq >> 11).astype(np.float64) * (1.0 / 9_007_199_254_740_992.0)).tolist()
-        self._pos = 0
+        return out.T.reshape(-1), starts
+
+    def _ensure(self, n: int) -> None:
+        """At least ``n`` draws buffered beyond the current position."""
+        if self._pos + n <= len(self._x):
+            return
+        # drop the consumed blocks, keep the rest
+        keep = [(off, st) for off, st in self._blocks if off + _LANES * _STEPS > self._pos]
+        cut = keep[0][0] if keep else self._pos
+        xs, us = [self._x[cut:]], [self._u[cut:]]
+        blocks = [(off - cut, st) for off, st in keep]
+        self._pos -= cut
+        have = len(xs[0])
+        while self._pos + n > have:
+            x, starts = self._block()
+            blocks.append((have, starts))
+            xs.append(x)
+            us.append((x >> 11).astype(np.float64) * (1.0 / 9_007_199_254_740_992.0))
+            have += len(x)
+        self._x, self._u, self._blocks = np.concatenate(xs), np.concatenate(us), blocks
 
     def next_u64(self) -> int:
-        if self._pos >= len(self._u64):
-            self._refill()
-        v = self._u64[self._pos]
+        self._ensure(1)
+        v = int(self._x[self._pos])
         self._pos += 1
         return v
 
     def uniform(self) -> float:
         """Uniform in [0, 1) with 53 bits."""
-        if self._pos >= len(self._u64):
-            self._refill()
-        v = self._uni[self._pos]
+        self._ensure(1)
+        v = float(self._u[self._pos])
         self._pos += 1
         return v
+
+    def u64s(self, n: int) -> np.ndarray:
+        """The next ``n`` draws (``next_u64`` n times)."""
+        self._ensure(n)
+        v = self._x[self._pos : self._pos + n]
+        self._pos += n
+        return v
+
+    def uniforms(self, n: int) -> np.ndarray:
+        """The next ``n`` uniforms (``uniform`` n times)."""
+        self._ensure(n)
+        v = self._u[self._pos : self._pos + n]
+        self._pos += n
+        return v
+
+    def mutate_real(self, x: np.ndarray, p: float, sigma: float) -> None:
+        """``for i: if chance(p): x[i] += sigma * normal()`` on the float64 array ``x``, with
+        the same draws: a gene's chance is one draw, a mutated gene's normal the next two."""
+        n = len(x)
+        self._ensure(3 * n)
+        p0 = self._pos
+        u = self._u[p0 : p0 + 3 * n]
+        pos, i = 0, 0
+        draws, genes = [], []
+        for c in np.flatnonzero(u < p).tolist():
+            if c < pos:  # one of the previous mutation's normal draws
+                continue
+            gene = i + (c - pos)
+            if gene >= n:
+                break
+            draws.append(c)
+            genes.append(gene)
+            pos, i = c + 3, gene + 1
+        if draws:
+            d = np.array(draws)
+            u1 = (1.0 - u[d + 1]).tolist()
+            u2 = u[d + 2].tolist()
+            # math's log and cos (the C library's, as Rust's), not numpy's vectorised ones
+            z = [sigma * (math.sqrt(-2.0 * math.log(a)) * math.cos(math.tau * b)) for a, b in zip(u1, u2)]
+            x[genes] += z
+        self._pos = p0 + pos + (n - i)
 
     def below(self, n: int) -> int:
         """Uniform integer in ``0..n`` (Lemire's multiply)."""
@@ -323,52 +423,86 @@ class Ga:
 
     def decoded(self) -> np.ndarray:
         """Gene vectors of the population, ``(population, genes)`` float64."""
-        return np.array([decode(c, self.config.encoding) for c in self.population], dtype=np.float64)
+        enc = self.config.encoding
+        if enc[0] == "real":
+            return np.array(self.population, dtype=np.float64).reshape(len(self.population), -1)
+        _, bits, lo, hi = enc
+        codes = np.array(self.population, dtype=np.int64).reshape(len(self.population), -1, bits)
+        v = codes @ (np.int64(1) << np.arange(bits - 1, -1, -1, dtype=np.int64))
+        # decode_gene's operations in its order, element by element
+        return lo + (hi - lo) * v.astype(np.float64) / float((1 << bits) - 1)
 
     def evolve(self, fitness: Sequence[float]) -> None:
-        """Breeds the next generation from this one's fitness (higher is better)."""
+        """Breeds the next generation from this one's fitness (higher is better).
+
+        The draws are ``ga::Ga::evolve``'s, in its order: per pair two selections, the crossover
+        chance, then for real genes one bit per gene (swap) if crossing and per gene of each child
+        a mutation chance (and a normal for a mutated gene); for binary genes the cut if crossing
+        and a flip chance per bit of each child. The runs of draws are taken as arrays."""
         cfg, rng = self.config, self.rng
         n = cfg.population
         if len(fitness) != n:
             raise ValueError(f"{len(fitness)} fitness values for a population of {n}")
         order = ranking(fitness)
-        nxt = [list(self.population[i]) for i in order[: cfg.elites]]
         real = cfg.encoding[0] == "real"
+        pop = np.array(self.population, dtype=np.float64 if real else np.uint8).reshape(n, -1)
+        length = pop.shape[1]
+        nxt = np.empty_like(pop)
+        k = cfg.elites
+        nxt[:k] = pop[order[:k]]
         sigma = cfg.sigma(self.generation) if real else 0.0
-        while len(nxt) < n:
+        pm = cfg.mutation_prob
+        while k < n:
             pa = select(cfg.selection, fitness, rng)
             pb = select(cfg.selection, fitness, rng)
-            a, b = list(self.population[pa]), list(self.population[pb])
+            a, b = pop[pa].copy(), pop[pb].copy()
             cross = rng.chance(cfg.crossover_prob)
             if real:
                 if cross:
-                    for i in range(len(a)):
-                        if rng.next_u64() & 1:
-                            a[i], b[i] = b[i], a[i]
-                for x in (a, b):
-                    for i in range(len(x)):
-                        if rng.chance(cfg.mutation_prob):
-                            x[i] += sigma * rng.normal()
+                    swap = (rng.u64s(length) & np.uint64(1)).astype(bool)
+                    a[swap], b[swap] = b[swap], a[swap]
+                rng.mutate_real(a, pm, sigma)
+                rng.mutate_real(b, pm, sigma)
             else:
-                if cross and len(a) >= 2:
-                    cut = 1 + rng.below(len(a) - 1)
-                    a[cut:], b[cut:] = b[cut:], a[cut:]
-                for x in (a, b):
-                    for i in range(len(x)):
-                        if rng.chance(cfg.mutation_prob):
-                            x[i] ^= 1
-            nxt.append(a)
-            if len(nxt) < n:
-                nxt.append(b)
-        self.population = nxt
+                if cross and length >= 2:
+                    cut = 1 + rng.below(length - 1)
+                    a[cut:], b[cut:] = b[cut:].copy(), a[cut:].copy()
+                a ^= (rng.uniforms(length) < pm).astype(np.uint8)
+                b ^= (rng.uniforms(length) < pm).astype(np.uint8)
+            nxt[k] = a
+            k += 1
+            if k < n:
+                nxt[k] = b
+                k += 1
+        self.population = nxt.tolist()
         self.generation += 1
 
     def state(self) -> dict[str, Any]:
-        return {"generation": self.generation, "population": self.population, "rng": list(self.rng.s)}
+        """The checkpoint form: the population as base64 of its little-endian float64 genes (or
+        uint8 bits), exact and ~20× faster to write than a JSON list of numbers."""
+        import base64
+
+        real = self.config.encoding[0] == "real"
+        arr = np.array(self.population, dtype="<f8" if real else np.uint8).reshape(len(self.population), -1)
+        return {
+            "generation": self.generation,
+            "population_b64": base64.b64encode(arr.tobytes()).decode(),
+            "shape": list(arr.shape),
+            "rng": list(self.rng.s),
+        }
 
     @classmethod
     def from_state(cls, config: GaConfig, genes: int, st: dict[str, Any]) -> Ga:
-        return cls(config, genes, int(st["generation"]), [list(c) for c in st["population"]], Rng(state=st["rng"]))
+        """From :meth:`state` (or the earlier form with a ``population`` list)."""
+        import base64
+
+        if "population" in st:
+            pop = [list(c) for c in st["population"]]
+        else:
+            real = config.encoding[0] == "real"
+            raw = base64.b64decode(st["population_b64"])
+            pop = np.frombuffer(raw, dtype="<f8" if real else np.uint8).reshape(st["shape"]).tolist()
+        return cls(config, genes, int(st["generation"]), pop, Rng(state=st["rng"]))
 
 
 # ------------------------------------------------------------------------------------ presets

@@ -47,7 +47,8 @@ from .neuro import (
 )
 from .policy import Arch, Net, PolicyFile, Score, write_atomic
 
-CHECKPOINT_FORMAT = 1
+#: 2: the population as base64 of its genes' bytes (format 1, a JSON list, is still read)
+CHECKPOINT_FORMAT = 2
 
 
 class _Progress:
@@ -150,7 +151,7 @@ def run(
             ck = json.loads((out / "checkpoint.json").read_text())
         except (OSError, ValueError) as e:
             raise HalfCarError(f"cannot resume: no readable checkpoint at {out / 'checkpoint.json'} ({e})") from e
-        if ck.get("format") != CHECKPOINT_FORMAT:
+        if ck.get("format") not in (1, CHECKPOINT_FORMAT):
             raise HalfCarError(
                 f"{out / 'checkpoint.json'}: checkpoint format {ck.get('format')} (expected {CHECKPOINT_FORMAT})"
             )

@@ -381,23 +381,26 @@ pub enum EventKind {
     Pothole,
     /// `height` for `s ≥ 0` (a kerb; negative for a step down).
     Step,
+    /// A sinusoid `h sin(2π s/ℓ)` of amplitude `height` and wavelength `length` for `s ≥ 0`, to
+    /// the end of the road (the input of a frequency response: f = V/ℓ).
+    Sine,
 }
 
 /// One road event at distance `at` along the track (MODEL.md §10), added to the source.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RoadEvent {
-    /// `bump`, `pothole` or `step`.
+    /// `bump`, `pothole`, `step` or `sine`.
     pub kind: EventKind,
     /// Where it starts, m (the same x as `road.start`).
     pub at: f64,
-    /// Height h of a bump or step, m.
+    /// Height h of a bump or step, or the amplitude of a sine, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub height: Option<f64>,
     /// Depth of a pothole, m (> 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth: Option<f64>,
-    /// Length ℓ of a bump or pothole, m (> 0).
+    /// Length ℓ of a bump or pothole, or the wavelength of a sine, m (> 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub length: Option<f64>,
 }
@@ -425,6 +428,12 @@ impl RoadEvent {
                     _ => -self.depth.unwrap_or(0.0),
                 };
                 0.5 * h * (1.0 - (std::f64::consts::TAU * s / l).cos())
+            }
+            EventKind::Sine => {
+                if s < 0.0 {
+                    return 0.0;
+                }
+                self.height.unwrap_or(0.0) * (std::f64::consts::TAU * s / self.length.unwrap_or(1.0)).sin()
             }
         }
     }
@@ -812,6 +821,23 @@ impl Config {
         Self::from_table_with_overrides(t, overrides)
     }
 
+    /// This car and controller on another road: the `[road]` section replaced by `road` (keys
+    /// it does not give take their defaults, as in a file: `rear` becomes `"delayed"` on a
+    /// deterministic road) and `sim.duration` / `sim.warmup` set; the rest (vehicle, damper,
+    /// control, cost, observation, `sim.dt`, `sim.substeps`) kept. Validated like a file.
+    pub fn with_road(&self, road: &toml::Table, duration: f64, warmup: f64) -> Result<Self, ConfigError> {
+        let mut t: toml::Table = self.to_toml().parse().map_err(de_err)?;
+        t.insert("road".into(), toml::Value::Table(road.clone()));
+        match t.entry("sim").or_insert_with(|| toml::Value::Table(toml::Table::new())) {
+            toml::Value::Table(sim) => {
+                sim.insert("duration".into(), toml::Value::Float(duration));
+                sim.insert("warmup".into(), toml::Value::Float(warmup));
+            }
+            _ => return Err(ConfigError::Parse("`sim` is not a section".into())),
+        }
+        Self::from_table_with_overrides(t, &[])
+    }
+
     fn from_table_with_overrides(mut t: toml::Table, overrides: &[String]) -> Result<Self, ConfigError> {
         apply_overrides(&mut t, overrides)?;
         normalise_table(&mut t)?;
@@ -1096,6 +1122,7 @@ impl Config {
                 EventKind::Bump => (&["height", "length"], &["depth"]),
                 EventKind::Pothole => (&["depth", "length"], &["height"]),
                 EventKind::Step => (&["height"], &["depth", "length"]),
+                EventKind::Sine => (&["height", "length"], &["depth"]),
             };
             let get = |k: &str| match k {
                 "height" => e.height,

@@ -18,5 +18,6 @@ pub mod plot;
 pub mod policy;
 pub mod policy_file;
 pub mod report;
+pub mod scenario;
 pub mod table1;
 pub mod train;

@@ -26,6 +26,8 @@ enum Cmd {
     Benchmark(cli::benchmark::BenchmarkArgs),
     /// Write the paper's figures and Table 1 for a policy against a baseline.
     Report(cli::report::ReportArgs),
+    /// List the scenario library (built-in and `--scenario-file`), one line each.
+    Scenarios(cli::scenarios::ScenariosArgs),
     /// Export a policy as an FMI 2.0 Co-Simulation FMU (for Simulink, OpenModelica, Dymola, …).
     ExportFmu(cli::export_fmu::ExportFmuArgs),
     /// Search preview-LQR design weights that beat all six of the paper's Table 1 improvements.
@@ -42,6 +44,7 @@ fn run() -> anyhow::Result<()> {
         Cmd::Evaluate(a) => cli::evaluate::run(a),
         Cmd::Benchmark(a) => cli::benchmark::run(a),
         Cmd::Report(a) => cli::report::run(a),
+        Cmd::Scenarios(a) => cli::scenarios::run(a),
         Cmd::TunePreview(a) => cli::tune_preview::run(a),
         Cmd::ExportFmu(a) => cli::export_fmu::run(a),
     }

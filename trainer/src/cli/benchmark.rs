@@ -4,9 +4,15 @@
 //! ```text
 //! halfcar-train benchmark --policies passive,skyhook,lqr,clipped-lqr --roads A,B,C,D \
 //!     --speeds 10,20,30 --seeds 64 --out bench-out
+//! halfcar-train benchmark --scenarios all --policies skyhook,lqr,runs/x/policy.bin --out bench-scn
+//! halfcar-train benchmark --scenarios bump,kerb,my_roads.toml
 //! ```
+//!
+//! With `--scenarios` the grid is policies × scenarios × seeds ([`crate::scenario::grid`]);
+//! without it, policies × ISO classes × speeds × seeds ([`crate::bench`]).
 
 use crate::bench::{run_grid, write_outputs, Grid};
+use crate::scenario::Library;
 use halfcar_env::params::RoadClass;
 use halfcar_env::Config;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -19,13 +25,21 @@ pub struct BenchmarkArgs {
     /// `passive` is always run as the reference.
     #[arg(long, value_delimiter = ',', default_value = "passive,skyhook,lqr,clipped-lqr")]
     pub policies: Vec<String>,
+    /// Comma-separated scenarios instead of --roads/--speeds: names of the library
+    /// (`halfcar-train scenarios`), `all`, or FILE.toml (every scenario of a file of your own).
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["roads", "speeds"])]
+    pub scenarios: Vec<String>,
+    /// A TOML file of scenarios added to the library (names then usable in --scenarios).
+    #[arg(long)]
+    pub scenario_file: Option<PathBuf>,
     /// Comma-separated ISO 8608 road classes (A..H).
     #[arg(long, value_delimiter = ',', default_value = "A,B,C,D")]
     pub roads: Vec<String>,
     /// Comma-separated speeds, m/s.
     #[arg(long, value_delimiter = ',', default_value = "10,20,30")]
     pub speeds: Vec<f64>,
-    /// Cars (independent roads, common to every policy) per cell.
+    /// Cars (independent roads, common to every policy) per cell (per random scenario; a
+    /// deterministic scenario runs one car).
     #[arg(long, default_value_t = 64)]
     pub seeds: usize,
     /// Reset seed (car s of every cell uses road stream seed + s).
@@ -51,6 +65,9 @@ pub struct BenchmarkArgs {
 /// Runs the subcommand.
 pub fn run(args: BenchmarkArgs) -> anyhow::Result<()> {
     let config = Config::load(args.config.as_deref(), &args.set)?;
+    if !args.scenarios.is_empty() || args.scenario_file.is_some() {
+        return run_scenarios(args, config);
+    }
     let roads = args
         .roads
         .iter()
@@ -70,14 +87,7 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<()> {
         env: args.env.clone(),
         config,
     };
-    let pb = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(grid.car_steps()) };
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {percent:>3}% {human_pos}/{human_len} car-steps, eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
+    let pb = progress_bar(args.quiet, grid.car_steps());
     let results = run_grid(&grid, Some(&pb))?;
     pb.finish_and_clear();
     let rows = write_outputs(&results, &args.out)?;
@@ -93,6 +103,47 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<()> {
         results.car_steps_per_second() / 1e6
     );
     for f in ["results.csv", "results.md", "j_vs_speed.png", "j_vs_speed.svg"] {
+        eprintln!("wrote {}", args.out.join(f).display());
+    }
+    Ok(())
+}
+
+fn progress_bar(quiet: bool, len: u64) -> ProgressBar {
+    let pb = if quiet { ProgressBar::hidden() } else { ProgressBar::new(len) };
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {percent:>3}% {human_pos}/{human_len} car-steps, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    pb
+}
+
+fn run_scenarios(args: BenchmarkArgs, config: Config) -> anyhow::Result<()> {
+    use crate::scenario::grid::{run_grid, write_outputs, ScenarioGrid};
+    if args.env != "local" {
+        anyhow::bail!("--scenarios runs in-process (--env local): got --env {}", args.env);
+    }
+    let mut lib = Library::with_file(args.scenario_file.as_deref())?;
+    let items = if args.scenarios.is_empty() { vec!["all".to_string()] } else { args.scenarios.clone() };
+    let scenarios = lib.select(&items)?;
+    let grid = ScenarioGrid { policies: args.policies.clone(), scenarios, seeds: args.seeds, seed: args.seed, config };
+    let pb = progress_bar(args.quiet, grid.car_steps()?);
+    let results = run_grid(&grid, Some(&pb))?;
+    pb.finish_and_clear();
+    let rows = write_outputs(&results, &args.out)?;
+    eprintln!(
+        "{} runs ({} policies x {} scenarios, {} seeds): {:.2} s wall, {} car-steps, {:.1} M car-steps/s",
+        rows.len(),
+        grid.policies_run().len(),
+        grid.scenarios.len(),
+        grid.seeds,
+        results.wall_seconds,
+        results.car_steps,
+        results.car_steps as f64 / results.wall_seconds / 1e6
+    );
+    for f in ["results.csv", "results.md", "improvement.png", "improvement.svg"] {
         eprintln!("wrote {}", args.out.join(f).display());
     }
     Ok(())

@@ -4,5 +4,6 @@ pub mod benchmark;
 pub mod evaluate;
 pub mod export_fmu;
 pub mod report;
+pub mod scenarios;
 pub mod train;
 pub mod tune_preview;

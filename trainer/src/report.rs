@@ -36,8 +36,10 @@ pub struct ReportOptions {
     pub cars: usize,
     /// Cars recorded for the time responses (car 0) and the spectra (all).
     pub trace_cars: usize,
-    /// Length of the time-response window after the warm-up, s.
+    /// Length of the time-response window, s.
     pub window: f64,
+    /// Where the window starts, s (None: after the warm-up).
+    pub window_start: Option<f64>,
     /// Output directory (created).
     pub out: PathBuf,
     /// A training run's directory (`log.csv`, `bp_log.csv`, `policy.json`); by default the
@@ -56,6 +58,7 @@ impl ReportOptions {
             cars: 64,
             trace_cars: 8,
             window: 5.0,
+            window_start: None,
             out: out.into(),
             run_dir: None,
         }
@@ -369,7 +372,11 @@ pub fn write_report(opts: &ReportOptions, mut progress: impl FnMut(&str)) -> Res
     progress("drawing Figs. 5-10");
     let (lab_p, lab_b) = (format!("after control: {}", pe.policy), format!("before control: {}", be.policy));
     // the window starts after the warm-up (at the start when the episode is too short for that)
-    let k0 = if pt.warmup_steps + 2 <= pt.steps { pt.warmup_steps } else { 0 };
+    let k0 = match opts.window_start {
+        Some(t) => ((t / pt.dt).round() as usize).min(pt.steps.saturating_sub(2)),
+        None if pt.warmup_steps + 2 <= pt.steps => pt.warmup_steps,
+        None => 0,
+    };
     let k1 = (k0 + ((opts.window / pt.dt).round() as usize).max(2)).min(pt.steps);
     let mut figs = Vec::new();
     for (stem, ch, title, ylab) in FIGURES {

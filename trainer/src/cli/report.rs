@@ -5,6 +5,7 @@
 //! ```text
 //! halfcar-train report --policy lqr --out reports/lqr
 //! halfcar-train report --policy runs/neuro-neuro-seed0/policy.bin --set road.class=D
+//! halfcar-train report --policy lqr --scenario bump --out reports/lqr-bump
 //! ```
 
 use crate::report::{write_report, ReportOptions};
@@ -39,6 +40,14 @@ pub struct ReportArgs {
     /// Seconds of time response shown after the warm-up.
     #[arg(long, default_value_t = 5.0)]
     pub window: f64,
+    /// Report on a scenario of the library instead of the config's road (its road and length,
+    /// the config's car); on an event the figures show the time around it (from 0.25 s before
+    /// the front wheel reaches the onset, `--window` seconds long).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// A TOML file of scenarios added to the library.
+    #[arg(long)]
+    pub scenario_file: Option<PathBuf>,
     /// Folder of a training run (log.csv, bp_log.csv, policy.json); default: the policy file's.
     #[arg(long)]
     pub run: Option<PathBuf>,
@@ -52,13 +61,25 @@ pub struct ReportArgs {
 
 /// Runs the subcommand.
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
-    let config = Config::load(args.config.as_deref(), &args.set)?;
+    let mut config = Config::load(args.config.as_deref(), &args.set)?;
+    let (mut cars, mut trace_cars, mut window_start) = (args.cars, args.trace_cars, None);
+    if let Some(name) = &args.scenario {
+        let lib = crate::scenario::Library::with_file(args.scenario_file.as_deref())?;
+        let sc = lib.find(name)?;
+        config = sc.config(&config)?;
+        cars = sc.cars(cars);
+        trace_cars = sc.cars(trace_cars);
+        window_start = sc.onset_time(&config).map(|t| (t - 0.25).max(0.0));
+    } else if args.scenario_file.is_some() {
+        anyhow::bail!("--scenario-file adds scenarios to the library: name one with --scenario NAME");
+    }
     let mut opts = ReportOptions::new(args.policy, config, args.out);
     opts.baseline = args.baseline;
     opts.seed = args.seed;
-    opts.cars = args.cars;
-    opts.trace_cars = args.trace_cars;
+    opts.cars = cars;
+    opts.trace_cars = trace_cars;
     opts.window = args.window;
+    opts.window_start = window_start;
     opts.run_dir = args.run;
     let quiet = args.quiet;
     let r = write_report(&opts, |m| {

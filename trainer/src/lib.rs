@@ -11,6 +11,7 @@ pub mod cli;
 pub mod envs;
 pub mod eval;
 pub mod fmu;
+pub mod frf;
 pub mod ga;
 pub mod gdx;
 pub mod mlp;

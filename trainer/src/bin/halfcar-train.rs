@@ -26,6 +26,9 @@ enum Cmd {
     Benchmark(cli::benchmark::BenchmarkArgs),
     /// Write the paper's figures and Table 1 for a policy against a baseline.
     Report(cli::report::ReportArgs),
+    /// Frequency response: |body, passenger acceleration|, |front travel|, |front tyre load| per
+    /// metre of a sinusoidal road, 0.5-20 Hz, against a baseline (CSV, PNG, SVG).
+    Frf(cli::frf::FrfArgs),
     /// List the scenario library (built-in and `--scenario-file`), one line each.
     Scenarios(cli::scenarios::ScenariosArgs),
     /// Export a policy as an FMI 2.0 Co-Simulation FMU (for Simulink, OpenModelica, Dymola, …).
@@ -45,6 +48,7 @@ fn run() -> anyhow::Result<()> {
         Cmd::Benchmark(a) => cli::benchmark::run(a),
         Cmd::Report(a) => cli::report::run(a),
         Cmd::Scenarios(a) => cli::scenarios::run(a),
+        Cmd::Frf(a) => cli::frf::run(a),
         Cmd::TunePreview(a) => cli::tune_preview::run(a),
         Cmd::ExportFmu(a) => cli::export_fmu::run(a),
     }

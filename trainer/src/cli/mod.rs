@@ -3,6 +3,7 @@
 pub mod benchmark;
 pub mod evaluate;
 pub mod export_fmu;
+pub mod frf;
 pub mod report;
 pub mod scenarios;
 pub mod train;

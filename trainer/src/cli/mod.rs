@@ -3,7 +3,9 @@
 pub mod benchmark;
 pub mod evaluate;
 pub mod export_fmu;
+pub mod frf;
 pub mod report;
+pub mod scenarios;
 pub mod train;
 pub mod tune_preview;
 pub mod worker;

@@ -492,3 +492,57 @@ def test_the_driver_gives_up_after_its_timeout(ray_cluster: object) -> None:
         assert time.monotonic() - t0 < 30
     finally:
         backend.close()
+
+
+GRID = ["--policies", "skyhook,lqr", "--roads", "B,C", "--speeds", "10,20", "--seeds", "8", "--seed", "3"]
+GRID += ["--set", "sim.duration=1.5"]
+
+
+def _rust_grid(tmp_path: Path) -> Path:
+    out = tmp_path / "rust"
+    subprocess.run([train_bin(), "benchmark", *GRID, "--out", str(out), "--quiet"], check=True, capture_output=True)
+    return out
+
+
+def test_the_distributed_grid_writes_the_in_process_results_csv(ray_cluster: object, tmp_path: Path) -> None:
+    """benchmark_ray with its cells on 2 Ray actors (and on one local worker) writes the
+    results.csv of `halfcar-train benchmark` with the same options, byte for byte."""
+    from halfcar_gym import benchmark_ray
+    from halfcar_gym.distributed import RayBackend
+
+    want = (_rust_grid(tmp_path) / "results.csv").read_bytes()
+    cfg = effective_config(None, ["sim.duration=1.5"])
+    backend = RayBackend(2, timeout=300)
+    try:
+        s = benchmark_ray.run(
+            lambda tasks: backend.bench_cells_with(cfg, 8, 3, tasks),
+            cfg,
+            ["skyhook", "lqr"],
+            ["B", "C"],
+            [10.0, 20.0],
+            8,
+            3,
+            tmp_path / "ray",
+            2,
+        )
+        assert s["cells"] == 12  # passive added first, as in-process
+        assert len(set(backend.pids())) == 2
+    finally:
+        backend.close()
+    assert (tmp_path / "ray" / "results.csv").read_bytes() == want
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.benchmark_ray", "--address", "local", *GRID, "--out", str(tmp_path / "l")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "l" / "results.csv").read_bytes() == want
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.benchmark_ray", "--address", "local", "--policies", "bogus"]
+        + ["--out", str(tmp_path / "bad")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "bogus" in p.stderr, p.stderr

@@ -120,6 +120,32 @@ impl GridResults {
     }
 }
 
+/// One cell of the grid: `policy` on road class `road` at `speed`, `grid.seeds` cars reset with
+/// `grid.seed` in an env of `grid.env`; `progress` (if any) advances by car-steps. [`run_grid`]
+/// runs every cell with it, and `halfcar-train worker` runs the cells a distributed grid sends
+/// it (`python -m halfcar_gym.benchmark_ray`), so both give the same metrics.
+pub fn run_cell(
+    grid: &Grid,
+    policy: &str,
+    road: RoadClass,
+    speed: f64,
+    progress: Option<&ProgressBar>,
+) -> anyhow::Result<Run> {
+    let p = policy;
+    let (mut policy, cfg) = by_name(p, &grid.cell_config(road, speed))?;
+    let mut env = make_env(&grid.env, &cfg, grid.seeds)?;
+    let cars = grid.seeds as u64;
+    let mut tick = |k: u64| {
+        if let Some(pb) = progress {
+            pb.inc(k * cars);
+        }
+    };
+    let (metrics, _) = rollout_with_progress(env.as_mut(), policy.as_mut(), grid.seed, 500, &mut tick)
+        .map_err(|e| anyhow::anyhow!("{p} on road {road} at {speed} m/s: {e}"))?;
+    env.close()?;
+    Ok(Run { policy: p.to_string(), description: policy.name(), mode: cfg.control.mode, road, speed, metrics })
+}
+
 /// Runs the grid; `progress` (if any) advances by car-steps.
 pub fn run_grid(grid: &Grid, progress: Option<&ProgressBar>) -> anyhow::Result<GridResults> {
     if grid.seeds == 0 || grid.roads.is_empty() || grid.speeds.is_empty() || grid.policies.is_empty() {
@@ -142,27 +168,7 @@ pub fn run_grid(grid: &Grid, progress: Option<&ProgressBar>) -> anyhow::Result<G
     if let Some(pb) = progress {
         pb.set_length(grid.car_steps());
     }
-    let run_one = |(p, road, speed): &(String, RoadClass, f64)| -> anyhow::Result<Run> {
-        let (mut policy, cfg) = by_name(p, &grid.cell_config(*road, *speed))?;
-        let mut env = make_env(&grid.env, &cfg, grid.seeds)?;
-        let cars = grid.seeds as u64;
-        let mut tick = |k: u64| {
-            if let Some(pb) = progress {
-                pb.inc(k * cars);
-            }
-        };
-        let (metrics, _) = rollout_with_progress(env.as_mut(), policy.as_mut(), grid.seed, 500, &mut tick)
-            .map_err(|e| anyhow::anyhow!("{p} on road {road} at {speed} m/s: {e}"))?;
-        env.close()?;
-        Ok(Run {
-            policy: p.clone(),
-            description: policy.name(),
-            mode: cfg.control.mode,
-            road: *road,
-            speed: *speed,
-            metrics,
-        })
-    };
+    let run_one = |(p, road, speed): &(String, RoadClass, f64)| run_cell(grid, p, *road, *speed, progress);
     let t0 = Instant::now();
     let (runs, threads) = if is_local(&grid.env) {
         (tasks.par_iter().map(run_one).collect::<anyhow::Result<Vec<_>>>()?, rayon::current_num_threads())

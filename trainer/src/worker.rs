@@ -11,11 +11,17 @@
 //! | `evaluate` | `config` (the training config), `arch` (`joint:16`, …), `roads`, `seed`, `individuals` | `individuals × genes` | `ok`, `seconds` | J̄ per individual |
 //! | `heldout` | `config`, `arch`, `cars`, `seed` | one individual's genes | `ok`, `seconds` | J per car |
 //! | `spec` | `config` | – | `ok`, `spec` (the env's `EnvSpec`) | – |
+//! | `bench_cell` | `config` (the grid's base config), `policy`, `road`, `speed`, `seeds`, `seed` | – | `ok`, `description`, `mode`, `names` | the cell's per-car metrics, row-major |
+//! | `bench_write` | `config`, `policies`, `roads`, `speeds`, `seeds`, `seed`, `runs` (per cell: `policy`, `description`, `mode`, `road`, `speed`, `names`), `wall_seconds`, `threads`, `out` | every run's metrics in `runs` order | `ok` | – |
 //! | `ping` | – | – | `ok`, `pid`, `threads` | – |
 //!
-//! A failure answers `{"ok":false,"error":"…"}`. Genes travel as raw `f64` because JSON text
-//! would have to round-trip every digit (serde_json's default float parser does not promise
-//! that), and because 100 k genes per generation parse faster as bytes.
+//! A failure answers `{"ok":false,"error":"…"}`. Genes, J values and metrics travel as raw `f64`:
+//! exact by construction, and 100 k genes per generation are faster to copy than to print and
+//! parse.
+//!
+//! `bench_cell` is [`crate::bench::run_cell`], the function `halfcar-train benchmark` runs for
+//! every cell; `bench_write` is [`crate::bench::write_outputs`] on the collected runs, so a grid
+//! spread over workers writes the `results.csv` of the in-process grid.
 //!
 //! `evaluate`: individual `j` drives roads `seed .. seed + roads` (car `j·roads + r` on stream
 //! `seed + r`, [`LocalEvaluator`]), so a chunk of a generation gives the same J̄ here as the
@@ -23,11 +29,13 @@
 //! [`crate::eval::episode`].
 
 use crate::arch::Arch;
+use crate::bench::{run_cell, write_outputs, Grid, GridResults, Run};
 use crate::eval::{episode_cars, evaluate_genes, Evaluator, LocalEvaluator};
 use crate::policy::Requirements;
 use anyhow::{Context, Result};
+use halfcar_env::params::{ControlMode, RoadClass};
 use halfcar_env::{BatchEnv, Config};
-use halfcar_protocol::VecEnv;
+use halfcar_protocol::{Metrics, VecEnv};
 use serde::Deserialize;
 use std::time::Instant;
 
@@ -35,10 +43,77 @@ use std::time::Instant;
 #[derive(Debug, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
 enum Request {
-    Evaluate { config: serde_json::Value, arch: String, roads: usize, seed: u64, individuals: usize },
-    Heldout { config: serde_json::Value, arch: String, cars: usize, seed: u64 },
-    Spec { config: serde_json::Value },
+    Evaluate {
+        config: serde_json::Value,
+        arch: String,
+        roads: usize,
+        seed: u64,
+        individuals: usize,
+    },
+    Heldout {
+        config: serde_json::Value,
+        arch: String,
+        cars: usize,
+        seed: u64,
+    },
+    Spec {
+        config: serde_json::Value,
+    },
+    BenchCell {
+        config: serde_json::Value,
+        policy: String,
+        road: String,
+        speed: f64,
+        seeds: usize,
+        seed: u64,
+    },
+    BenchWrite {
+        config: serde_json::Value,
+        policies: Vec<String>,
+        roads: Vec<String>,
+        speeds: Vec<f64>,
+        seeds: usize,
+        seed: u64,
+        runs: Vec<CellRun>,
+        wall_seconds: f64,
+        threads: usize,
+        out: String,
+    },
     Ping,
+}
+
+/// A cell's run in a `bench_write` request (its metrics follow as f64).
+#[derive(Debug, Deserialize)]
+struct CellRun {
+    policy: String,
+    description: String,
+    mode: ControlMode,
+    road: String,
+    speed: f64,
+    names: Vec<String>,
+}
+
+fn road_class(s: &str) -> Result<RoadClass> {
+    RoadClass::parse(s).with_context(|| format!("road {s:?} is not an ISO 8608 class A..H"))
+}
+
+fn grid(
+    config: &serde_json::Value,
+    policies: Vec<String>,
+    roads: &[String],
+    speeds: Vec<f64>,
+    seeds: usize,
+    seed: u64,
+) -> Result<Grid> {
+    Ok(Grid {
+        policies,
+        roads: roads.iter().map(|r| road_class(r)).collect::<Result<_>>()?,
+        speeds,
+        seeds,
+        seed,
+        env: "local".into(),
+        config: config_of(config)?,
+    })
 }
 
 /// Evaluators kept between requests (one per training config and number of roads).
@@ -130,6 +205,37 @@ impl Worker {
                 let eps = evaluate_genes(ev, &arch, &genes, req, "worker", seed)?;
                 let js: Vec<f64> = eps.iter().map(|e| e.j).collect();
                 Ok(answer(serde_json::json!({"ok": true, "seconds": t0.elapsed().as_secs_f64()}), &js))
+            }
+            Request::BenchCell { config, policy, road, speed, seeds, seed } => {
+                anyhow::ensure!(seeds >= 1, "seeds = 0 is out of range: at least 1");
+                let g = grid(&config, vec![policy.clone()], std::slice::from_ref(&road), vec![speed], seeds, seed)?;
+                let run = run_cell(&g, &policy, g.roads[0], speed, None)?;
+                let json = serde_json::json!({"ok": true, "description": run.description, "mode": run.mode,
+                    "names": run.metrics.names, "seconds": t0.elapsed().as_secs_f64()});
+                Ok(answer(json, &run.metrics.values))
+            }
+            Request::BenchWrite { config, policies, roads, speeds, seeds, seed, runs, wall_seconds, threads, out } => {
+                let g = grid(&config, policies, &roads, speeds, seeds, seed)?;
+                let total: usize = runs.iter().map(|r| r.names.len() * seeds).sum();
+                let values = f64s(rest, total, "bench_write")?;
+                let mut off = 0;
+                let mut cells = Vec::with_capacity(runs.len());
+                for r in runs {
+                    let k = r.names.len() * seeds;
+                    cells.push(Run {
+                        policy: r.policy,
+                        description: r.description,
+                        mode: r.mode,
+                        road: road_class(&r.road)?,
+                        speed: r.speed,
+                        metrics: Metrics { names: r.names, num_envs: seeds, values: values[off..off + k].to_vec() },
+                    });
+                    off += k;
+                }
+                let car_steps = g.car_steps();
+                let results = GridResults { grid: g, runs: cells, wall_seconds, car_steps, threads };
+                write_outputs(&results, std::path::Path::new(&out))?;
+                Ok(answer(serde_json::json!({"ok": true}), &[]))
             }
             Request::Heldout { config, arch, cars, seed } => {
                 anyhow::ensure!(cars >= 1, "cars = 0 is out of range: at least 1");

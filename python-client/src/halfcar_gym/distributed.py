@@ -138,6 +138,20 @@ class RayBackend:
         ref = self.actors[0].heldout.remote(config, arch, np.asarray(genes, dtype=np.float64), cars, int(seed))
         return self._get([ref], f"the held-out episode ({cars} cars)")[0]
 
+    def bench_cells_with(
+        self, config: dict[str, Any], seeds: int, seed: int, tasks: Sequence[tuple[str, str, float]]
+    ) -> list[dict[str, Any]]:
+        """Benchmark cells ``(policy, road, speed)`` of ``seeds`` cars from ``seed``, spread
+        round-robin over the actors (``evaluator="rust"``), answers in task order."""
+        if self.evaluator != "rust":
+            raise HalfCarError("benchmark cells need RayBackend(evaluator='rust')")
+        cfg = ray.put(config)
+        refs = [
+            self.actors[i % len(self.actors)].bench_cell.remote(cfg, p, r, v, seeds, seed)
+            for i, (p, r, v) in enumerate(tasks)
+        ]
+        return self._get(refs, f"{len(tasks)} benchmark cells of {seeds} cars")
+
     def pids(self) -> list[int]:
         """Process ids of the actors."""
         return self._get([a.pid.remote() for a in self.actors], "the actors' pids")

@@ -855,6 +855,27 @@ class NativeWorker:
         head = {"op": "heldout", "config": config, "arch": arch_spec(arch), "cars": int(cars), "seed": int(seed)}
         return self._retry(lambda w: w.call(head, np.asarray(genes, dtype=np.float64))[1]).tolist()
 
+    def bench_cell(
+        self, config: dict[str, Any], policy: str, road: str, speed: float, seeds: int, seed: int
+    ) -> dict[str, Any]:
+        """One cell of a benchmark grid (``bench::run_cell``): the policy's description and mode,
+        the metric names and the per-car metrics (row-major), and the worker's seconds."""
+        head = {
+            "op": "bench_cell",
+            "config": config,
+            "policy": policy,
+            "road": road,
+            "speed": float(speed),
+            "seeds": int(seeds),
+            "seed": int(seed),
+        }
+        reply, values = self._retry(lambda w: w.call(head))
+        return {**reply, "values": values}
+
+    def bench_write(self, head: dict[str, Any], values: np.ndarray) -> None:
+        """``bench::write_outputs`` of a grid's collected runs (``results.csv``, ``results.md``, plots)."""
+        self._retry(lambda w: w.call({"op": "bench_write", **head}, values))
+
     def close(self) -> None:
         if self.worker is not None:
             self.worker.close()

@@ -425,6 +425,8 @@ def test_two_ray_actors_equal_the_single_process_run(ray_cluster: object, python
         )
         # the generations (and the finalists' validation) really ran on both actors
         assert len(backend.timings) >= 3 and all(n > 0 for _, _, n in backend.timings)
+        # each actor's worker runs on the one CPU Ray gave it
+        assert backend.worker_threads() == [1, 1]
     finally:
         backend.close()
     assert log_without_wall(tmp_path / "log.csv") == log_without_wall(python_run / "log.csv")
@@ -546,3 +548,13 @@ def test_the_distributed_grid_writes_the_in_process_results_csv(ray_cluster: obj
         timeout=60,
     )
     assert p.returncode == 2 and "bogus" in p.stderr, p.stderr
+
+
+def test_a_worker_runs_as_many_threads_as_ray_gives_its_actor_cpus(ray_cluster: object) -> None:
+    from halfcar_gym.distributed import RayBackend
+
+    backend = RayBackend(1, num_cpus=2, timeout=120)
+    try:
+        assert backend.worker_threads() == [2]
+    finally:
+        backend.close()

@@ -152,6 +152,10 @@ class RayBackend:
         ]
         return self._get(refs, f"{len(tasks)} benchmark cells of {seeds} cars")
 
+    def worker_threads(self) -> list[int]:
+        """Per actor, its worker's evaluation threads (the CPUs Ray assigned it)."""
+        return self._get([a.worker_threads.remote() for a in self.actors], "the workers' thread counts")
+
     def pids(self) -> list[int]:
         """Process ids of the actors."""
         return self._get([a.pid.remote() for a in self.actors], "the actors' pids")

@@ -855,6 +855,10 @@ class NativeWorker:
         head = {"op": "heldout", "config": config, "arch": arch_spec(arch), "cars": int(cars), "seed": int(seed)}
         return self._retry(lambda w: w.call(head, np.asarray(genes, dtype=np.float64))[1]).tolist()
 
+    def worker_threads(self) -> int:
+        """The evaluation threads of this actor's worker (starts it if needed)."""
+        return int(self._retry(lambda w: w.call({"op": "ping"})[0]["threads"]))
+
     def bench_cell(
         self, config: dict[str, Any], policy: str, road: str, speed: float, seeds: int, seed: int
     ) -> dict[str, Any]:

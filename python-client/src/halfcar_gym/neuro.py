@@ -461,14 +461,17 @@ class Ga:
                 if cross:
                     swap = (rng.u64s(length) & np.uint64(1)).astype(bool)
                     a[swap], b[swap] = b[swap], a[swap]
-                rng.mutate_real(a, pm, sigma)
-                rng.mutate_real(b, pm, sigma)
+                # b's per-gene draws follow a's: one walk over both children
+                ab = np.concatenate([a, b])
+                rng.mutate_real(ab, pm, sigma)
+                a, b = ab[:length], ab[length:]
             else:
                 if cross and length >= 2:
                     cut = 1 + rng.below(length - 1)
                     a[cut:], b[cut:] = b[cut:].copy(), a[cut:].copy()
-                a ^= (rng.uniforms(length) < pm).astype(np.uint8)
-                b ^= (rng.uniforms(length) < pm).astype(np.uint8)
+                flips = (rng.uniforms(2 * length) < pm).astype(np.uint8)
+                a ^= flips[:length]
+                b ^= flips[length:]
             nxt[k] = a
             k += 1
             if k < n:

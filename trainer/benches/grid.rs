@@ -3,6 +3,10 @@
 //! and the car-steps/s achieved (a plain bench binary: one grid is ~2 M car-steps × 15 … 30,
 //! too long for criterion's sampling).
 //!
+//! Then the scenario grid of `benchmark --scenarios all`: 7 policies (passive, skyhook,
+//! groundhook, hybrid, lqr, clipped-lqr and `GRID_POLICY`, a trained policy file, or
+//! skyhook@semi_active without one) × the 10 built-in scenarios × 64 seeds.
+//!
 //! `cargo bench -p halfcar-trainer --bench grid` (set `GRID_REPS` for more repetitions; the
 //! median is reported). Also `GRID_OUT=DIR` writes the grid's results files there.
 
@@ -49,4 +53,44 @@ fn main() {
         write_outputs(&r, std::path::Path::new(&dir)).expect("outputs written");
         println!("wrote {dir}/results.csv, results.md, j_vs_speed.png, j_vs_speed.svg");
     }
+    scenarios(reps);
+}
+
+fn scenarios(reps: usize) {
+    use halfcar_trainer::scenario::grid::{run_grid, ScenarioGrid};
+    use halfcar_trainer::scenario::Library;
+    let trained = std::env::var("GRID_POLICY").unwrap_or_else(|_| "skyhook@semi_active".into());
+    let grid = ScenarioGrid {
+        policies: ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr", trained.as_str()]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        scenarios: Library::builtin().scenarios,
+        seeds: 64,
+        seed: 0,
+        config: Config::default(),
+    };
+    let mut times = Vec::new();
+    let mut steps = 0;
+    for i in 0..reps.max(1) {
+        let r = run_grid(&grid, None).expect("scenario grid runs");
+        println!(
+            "scenario grid rep {i}: {:.3} s wall, {} car-steps, {:.1} M car-steps/s ({} threads)",
+            r.wall_seconds,
+            r.car_steps,
+            r.car_steps as f64 / r.wall_seconds / 1e6,
+            r.threads
+        );
+        times.push(r.wall_seconds);
+        steps = r.car_steps;
+    }
+    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let med = times[times.len() / 2];
+    println!(
+        "scenario grid 7 policies ({trained} the 7th) x {} scenarios x 64 seeds: median {:.3} s wall over {} reps, {:.1} M car-steps/s",
+        grid.scenarios.len(),
+        med,
+        times.len(),
+        steps as f64 / med / 1e6
+    );
 }

@@ -310,11 +310,10 @@ impl LocalEvaluator {
     }
 }
 
-impl Evaluator for LocalEvaluator {
-    fn spec(&self) -> &EnvSpec {
-        &self.spec
-    }
-    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
+impl LocalEvaluator {
+    /// Runs one episode of every policy on its K roads from `seed` and returns, per batch (in
+    /// policy order), the env's per-car metrics and which cars terminated (diverged).
+    fn run_batches(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<(Metrics, Vec<bool>)>> {
         let k = self.roads;
         let n = policies.len();
         let groups = rayon::current_num_threads().clamp(1, n.max(1));
@@ -332,8 +331,7 @@ impl Evaluator for LocalEvaluator {
             }
         }
         let spec = &self.spec;
-        let js: Vec<Result<Vec<Episode>>> = self
-            .groups
+        self.groups
             .par_iter_mut()
             .zip(policies.par_chunks_mut(per))
             .with_max_len(1)
@@ -360,14 +358,46 @@ impl Evaluator for LocalEvaluator {
                         *d |= t != 0;
                     }
                 }
-                let per_car = car_episodes(&env.metrics()?, &dead)?;
-                // the mean of each individual's K cars, summed in car order as `episode_j` does
-                Ok(per_car.chunks(k).map(Episode::mean).collect())
+                Ok((env.metrics()?, dead))
             })
-            .collect();
-        let mut out = Vec::with_capacity(n);
-        for j in js {
-            out.extend(j?);
+            .collect()
+    }
+
+    /// Every policy's per-car values of the metrics `names` on its K roads from `seed`:
+    /// `out[j][r][m]` for policy `j`, road `r`, metric `names[m]`; `None` for a car that diverged.
+    pub fn evaluate_cars(
+        &mut self,
+        policies: &mut [NetPolicy],
+        seed: u64,
+        names: &[&str],
+    ) -> Result<Vec<Vec<Option<Vec<f64>>>>> {
+        let k = self.roads;
+        let mut out = Vec::with_capacity(policies.len());
+        for (m, dead) in self.run_batches(policies, seed)? {
+            let cols: Vec<usize> = names
+                .iter()
+                .map(|n| m.column(n).with_context(|| format!("the env reports no metric {n}")))
+                .collect::<Result<_>>()?;
+            let w = m.names.len();
+            let rows: Vec<Option<Vec<f64>>> = (0..m.num_envs)
+                .map(|i| (!dead[i]).then(|| cols.iter().map(|&c| m.values[i * w + c]).collect()))
+                .collect();
+            out.extend(rows.chunks(k).map(|c| c.to_vec()));
+        }
+        Ok(out)
+    }
+}
+
+impl Evaluator for LocalEvaluator {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
+        let k = self.roads;
+        let mut out = Vec::with_capacity(policies.len());
+        for (m, dead) in self.run_batches(policies, seed)? {
+            // the mean of each individual's K cars, summed in car order as `episode_j` does
+            out.extend(car_episodes(&m, &dead)?.chunks(k).map(Episode::mean));
         }
         Ok(out)
     }

@@ -138,12 +138,19 @@ fn run_ga(
     let spec = &opts.spec;
     let p = &spec.preset;
     let tcfg = p.train_config(config);
+    let req = p.requirements(config);
     let mut eval: Box<dyn Evaluator> = match &spec.env {
+        _ if !spec.scenarios.is_empty() => {
+            anyhow::ensure!(spec.env == EnvChoice::Local, "--scenarios trains in-process (--env local)");
+            let scenarios = crate::scenario::train::from_toml(&spec.scenarios)?;
+            let od = observation_channels(&tcfg).0.len();
+            let passive = p.arch.policy(od, &vec![0.0; p.arch.genes(od)], req, "passive");
+            Box::new(crate::scenario::train::ScenarioEvaluator::new(p, config, &scenarios, passive)?)
+        }
         EnvChoice::Local => Box::new(LocalEvaluator::new(&tcfg, p.roads)?),
         e => Box::new(SerialEvaluator::new(e.make(&tcfg, p.roads)?)),
     };
     let od = eval.spec().obs_dim;
-    let req = p.requirements(config);
     let total = p.ga.generations;
     // log.csv is derived from the checkpoint: a kill between the checkpoint's rename and the
     // log's left the log one generation short (found by the kill/resume test)

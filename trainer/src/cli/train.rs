@@ -89,6 +89,42 @@ pub struct TrainArgs {
     /// the end of the run.
     #[arg(long)]
     no_report: bool,
+    /// Train on a weighted mix of scenarios instead of the config's road (see
+    /// `halfcar_trainer::scenario::train` for how they are combined): names of the library,
+    /// `all`, or FILE.toml, each optionally `NAME:WEIGHT`. The champion is then benchmarked
+    /// against passive on held-out roads of every scenario (OUT/scenarios/).
+    #[arg(long, value_delimiter = ',')]
+    scenarios: Vec<String>,
+    /// A TOML file of scenarios added to the library.
+    #[arg(long)]
+    scenario_file: Option<PathBuf>,
+}
+
+/// The scenarios of `--scenarios` with their weights.
+fn scenarios_for(args: &TrainArgs) -> Result<Vec<crate::scenario::Scenario>> {
+    let mut lib = crate::scenario::Library::with_file(args.scenario_file.as_deref())?;
+    let mut names = Vec::new();
+    let mut weights = Vec::new();
+    for it in &args.scenarios {
+        match it.rsplit_once(':').and_then(|(n, w)| w.trim().parse::<f64>().ok().map(|w| (n, w))) {
+            Some((n, w)) => {
+                anyhow::ensure!(
+                    w.is_finite() && (0.0..=1e3).contains(&w),
+                    "--scenarios {it:?}: the weight {w} is out of range: >= 0 and <= 1000"
+                );
+                names.push(n.trim().to_string());
+                weights.push((n.trim().to_string(), w));
+            }
+            None => names.push(it.clone()),
+        }
+    }
+    let mut sc = lib.select(&names)?;
+    for (n, w) in weights {
+        for s in sc.iter_mut().filter(|s| s.name == n) {
+            s.weight = w;
+        }
+    }
+    Ok(sc)
 }
 
 /// Progress on stderr: an indicatif bar on a terminal, a line every 10 % otherwise.
@@ -273,14 +309,23 @@ pub fn run(args: TrainArgs) -> Result<()> {
             let mut config = Config::load(args.config.as_deref(), &args.set)?;
             let preset = preset_for(&args)?;
             config.observation = preset.observation;
+            let scenarios = if args.scenarios.is_empty() {
+                anyhow::ensure!(args.scenario_file.is_none(), "--scenario-file adds to the library: give --scenarios");
+                String::new()
+            } else {
+                anyhow::ensure!(args.pipeline == Pipeline::Neuro, "--scenarios applies to --pipeline neuro");
+                crate::scenario::train::to_toml(&scenarios_for(&args)?)
+            };
             let spec = RunSpec {
                 pipeline: args.pipeline,
                 preset,
                 config_json: config.to_json(),
                 seed: args.seed,
                 env: EnvChoice::parse(&args.env),
+                scenarios,
             };
             let name = match args.pipeline {
+                Pipeline::Neuro if !spec.scenarios.is_empty() => format!("neuro-{}-scenarios", spec.preset.name),
                 Pipeline::Neuro => format!("neuro-{}", spec.preset.name),
                 Pipeline::GaBp => "ga-bp".to_string(),
             };
@@ -298,6 +343,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let mut progress = Progress { bar: None, quiet: args.quiet, last_pct: 0 };
     let res = train::train(&opts, &mut progress)?;
     print!("{}", summary(&res, &out));
+    if !res.interrupted && !opts.spec.scenarios.is_empty() {
+        heldout_scenarios(&opts, &out, args.quiet)?;
+    }
     if !res.interrupted && !args.no_report {
         // on the run's held-out roads, so that the report does not show roads the GA trained on
         let config = Config::from_json_str(&opts.spec.config_json)?;
@@ -316,5 +364,33 @@ pub fn run(args: TrainArgs) -> Result<()> {
             println!("report: {}", md.display());
         }
     }
+    Ok(())
+}
+
+/// The champion against passive on held-out roads of every scenario it trained on: OUT/scenarios/.
+fn heldout_scenarios(opts: &TrainOptions, out: &std::path::Path, quiet: bool) -> Result<()> {
+    use crate::scenario::grid::{run_grid, write_outputs, ScenarioGrid};
+    let grid = ScenarioGrid {
+        policies: vec![out.join("policy.bin").display().to_string()],
+        scenarios: crate::scenario::train::from_toml(&opts.spec.scenarios)?,
+        seeds: opts.spec.preset.heldout_cars,
+        seed: train::heldout_seed(opts.spec.seed),
+        config: Config::from_json_str(&opts.spec.config_json)?,
+    };
+    if !quiet {
+        eprintln!("benchmarking the champion on held-out roads of {} scenarios", grid.scenarios.len());
+    }
+    let results = run_grid(&grid, None)?;
+    let dir = out.join("scenarios");
+    let rows = write_outputs(&results, &dir)?;
+    println!("\n{:<20} {:<16} {:>12} {:>12} {:>9}", "scenario (held-out)", "headline", "champion", "passive", "better");
+    for r in rows.iter().filter(|r| r.policy != "passive") {
+        let flag = if r.raises.is_empty() { String::new() } else { format!("  raises {}", r.raises.join(", ")) };
+        println!(
+            "{:<20} {:<16} {:>12.5} {:>12.5} {:>7.1} %{flag}",
+            r.scenario, r.headline, r.headline_value, r.passive_value, r.improvement_pct
+        );
+    }
+    println!("scenario table: {}", dir.join("results.md").display());
     Ok(())
 }

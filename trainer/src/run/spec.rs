@@ -221,4 +221,8 @@ pub struct RunSpec {
     pub seed: u64,
     /// Env choice.
     pub env: EnvChoice,
+    /// The scenarios trained on (`train --scenarios`), in the library's TOML form
+    /// ([`crate::scenario::train::to_toml`]); empty: the config's road.
+    #[serde(default)]
+    pub scenarios: String,
 }

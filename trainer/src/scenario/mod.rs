@@ -17,6 +17,7 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 pub mod grid;
+pub mod train;
 
 /// The built-in library's text (`trainer/scenarios.toml`).
 pub const BUILTIN: &str = include_str!("../../scenarios.toml");

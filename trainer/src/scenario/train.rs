@@ -1,0 +1,209 @@
+//! `train --scenarios`: the GA's fitness over a weighted mix of scenarios.
+//!
+//! ## How the scenarios are combined
+//! Each generation every individual and the passive car (the all-zero network, in the same
+//! batch, so on the same roads) drive every scenario: a random one on K roads (the preset's
+//! `roads`, fresh each generation, common to all), a deterministic one on its one road. Per
+//! scenario `s` an individual scores the ratio of its headline metric to the passive car's,
+//! `r_s = m_s / m_s,passive` (inverted for a larger-is-better metric), plus a penalty for every
+//! fraction of the time it spends more than the passive car on the bump stops or with a tyre off
+//! the road: `P_s = 1000 · (max(0, Δ bump_stop_fraction) + max(0, Δ tyre_liftoff_fraction))`.
+//! Its score is the weighted mean `Σ w_s (r_s + P_s) / Σ w_s` (weights: the scenarios'
+//! `weight`, or `NAME:W` on the command line), so the passive car scores exactly 1, and the GA
+//! maximises 1/score as it maximises 1/J̄ on one road. A car that diverges scores
+//! [`DIVERGED_RATIO`] in its scenario.
+//!
+//! Random roads are driven as on one road ([`Preset::train_config`]: for `neuro` 3 s after 0.5 s
+//! of warm-up, 2 ms steps), with a speed profile for the scenario's whole length; a
+//! deterministic road exactly as it is judged (its length, the config's step and control
+//! period: it is the held-out road itself, and a kerb's contact instants depend on the step).
+
+use super::{aggregate, higher_is_better, parse, Scenario};
+use crate::eval::{Episode, Evaluator, LocalEvaluator};
+use crate::mlp::NetPolicy;
+use crate::run::spec::{Fitness, Preset};
+use anyhow::{bail, Result};
+use halfcar_env::params::Config;
+use halfcar_protocol::EnvSpec;
+use std::path::Path;
+
+/// The ratio a diverged car scores in its scenario.
+pub const DIVERGED_RATIO: f64 = 100.0;
+
+/// The weight of bump-stop and lift-off time above the passive car's in the score.
+pub const SAFETY_PENALTY: f64 = 1000.0;
+
+struct Part {
+    headline: String,
+    weight: f64,
+    eval: LocalEvaluator,
+}
+
+/// An [`Evaluator`] whose [`Episode::j`] is the scenario score of the module docs (1 = the
+/// passive car; `ms` is not defined and is NaN).
+pub struct ScenarioEvaluator {
+    parts: Vec<Part>,
+    passive: NetPolicy,
+    spec: EnvSpec,
+}
+
+/// The training config of a scenario (see the module docs).
+pub fn training_config(preset: &Preset, sc: &Scenario, base: &Config) -> Result<Config> {
+    let cfg = sc.config(base)?;
+    let mut t = preset.train_config(&cfg);
+    if sc.deterministic {
+        // the held-out road itself: trained at the step and control period it is judged at, so
+        // that a kerb's or a pothole's contact instants are the same in training and evaluation
+        t.sim = cfg.sim.clone();
+    } else if cfg.road.has_profile() {
+        t.sim.duration = sc.duration;
+        t.sim.warmup = sc.warmup;
+    }
+    Ok(t)
+}
+
+impl ScenarioEvaluator {
+    /// The evaluator of `scenarios` for networks of `preset` on the car of `base`; `passive` is
+    /// the all-zero network of the preset's architecture.
+    pub fn new(preset: &Preset, base: &Config, scenarios: &[Scenario], passive: NetPolicy) -> Result<Self> {
+        if preset.fitness != Fitness::InverseJ {
+            bail!("--scenarios: the fitness is the scenario score (1/score); --fitness margin is for one road");
+        }
+        if scenarios.is_empty() {
+            bail!("--scenarios: no scenario");
+        }
+        let mut parts = Vec::new();
+        let mut spec: Option<EnvSpec> = None;
+        for sc in scenarios {
+            let cfg = training_config(preset, sc, base)?;
+            let eval = LocalEvaluator::new(&cfg, sc.cars(preset.roads))
+                .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", sc.name))?;
+            if let Some(s) = &spec {
+                if s.obs_dim != eval.spec().obs_dim {
+                    bail!("scenario {:?}: its observation has {} channels, not {}", sc.name, eval.spec().obs_dim, s.obs_dim);
+                }
+            } else {
+                spec = Some(eval.spec().clone());
+            }
+            parts.push(Part { headline: sc.headline.clone(), weight: sc.weight, eval });
+        }
+        if parts.iter().map(|p| p.weight).sum::<f64>() <= 0.0 {
+            bail!("--scenarios: the weights sum to 0");
+        }
+        Ok(Self { parts, passive, spec: spec.expect("at least one scenario") })
+    }
+}
+
+impl Evaluator for ScenarioEvaluator {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn evaluate(&mut self, policies: &mut [NetPolicy], seed: u64) -> Result<Vec<Episode>> {
+        let n = policies.len();
+        let mut score = vec![0.0; n];
+        let wsum: f64 = self.parts.iter().map(|p| p.weight).sum();
+        let mut all: Vec<NetPolicy> = policies.to_vec();
+        all.push(self.passive.clone());
+        for part in &mut self.parts {
+            if part.weight == 0.0 {
+                continue;
+            }
+            let h = part.headline.as_str();
+            let names = [h, "bump_stop_fraction", "tyre_liftoff_fraction"];
+            let rows = part.eval.evaluate_cars(&mut all, seed, &names)?;
+            let agg = |cars: &[Option<Vec<f64>>]| -> Option<[f64; 3]> {
+                let vals: Option<Vec<&Vec<f64>>> = cars.iter().map(|c| c.as_ref()).collect();
+                let vals = vals?;
+                Some(std::array::from_fn(|m| {
+                    let xs: Vec<f64> = vals.iter().map(|v| v[m]).collect();
+                    aggregate(names[m], &xs)
+                }))
+            };
+            let p = agg(&rows[n]).ok_or_else(|| anyhow::anyhow!("the passive car diverged in a training scenario"))?;
+            for (j, s) in score.iter_mut().enumerate() {
+                let r = match agg(&rows[j]) {
+                    None => DIVERGED_RATIO,
+                    Some(v) if !v[0].is_finite() => DIVERGED_RATIO,
+                    Some(v) => {
+                        let ratio = if higher_is_better(h) { p[0] / v[0].max(1e-12) } else { v[0] / p[0] };
+                        ratio.min(DIVERGED_RATIO)
+                            + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0))
+                    }
+                };
+                *s += part.weight * r / wsum;
+            }
+        }
+        Ok(score.into_iter().map(|j| Episode { j, ms: [f64::NAN; 6] }).collect())
+    }
+}
+
+/// The TOML of scenarios in the library's form (relative files already made absolute), which
+/// [`from_toml`] reads back: how a run records what it trained on.
+pub fn to_toml(scenarios: &[Scenario]) -> String {
+    let list: Vec<toml::Value> = scenarios
+        .iter()
+        .map(|s| {
+            let mut t = toml::Table::new();
+            t.insert("name".into(), s.name.clone().into());
+            t.insert("description".into(), s.description.clone().into());
+            t.insert("duration".into(), s.duration.into());
+            t.insert("warmup".into(), s.warmup.into());
+            t.insert("headline".into(), s.headline.clone().into());
+            t.insert("metrics".into(), toml::Value::Array(s.metrics.iter().map(|m| m.clone().into()).collect()));
+            t.insert("weight".into(), s.weight.into());
+            if let Some(x) = s.onset {
+                t.insert("onset".into(), x.into());
+            }
+            t.insert("road".into(), toml::Value::Table(s.road.clone()));
+            toml::Value::Table(t)
+        })
+        .collect();
+    let mut doc = toml::Table::new();
+    doc.insert("scenario".into(), toml::Value::Array(list));
+    toml::to_string(&doc).expect("scenarios serialise")
+}
+
+/// Reads [`to_toml`]'s text back.
+pub fn from_toml(text: &str) -> Result<Vec<Scenario>> {
+    parse(text, "the run's scenarios", Path::new("/"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Library;
+
+    #[test]
+    fn the_passive_network_scores_one_and_a_saturated_one_worse() {
+        let mut lib = Library::builtin();
+        let mut sc = lib.select(&["iso-c-20".into(), "pothole".into()]).unwrap();
+        sc[0].weight = 3.0;
+        let mut p = Preset::neuro();
+        p.roads = 2;
+        let base = Config::default();
+        let req = p.requirements(&base);
+        let od = halfcar_env::batch::observation_channels(&p.train_config(&base)).0.len();
+        let zeros = vec![0.0; p.arch.genes(od)];
+        let passive = p.arch.policy(od, &zeros, req, "passive");
+        let mut ev = ScenarioEvaluator::new(&p, &base, &sc, passive.clone()).unwrap();
+        let wild = p.arch.policy(od, &vec![40.0; p.arch.genes(od)], req, "wild");
+        let mut pols = vec![passive, wild];
+        let eps = ev.evaluate(&mut pols, 7).unwrap();
+        // the same network on the same roads as the reference: every ratio 1, no penalty
+        assert!((eps[0].j - 1.0).abs() < 1e-15, "{}", eps[0].j);
+        assert!(eps[1].j > 1.0, "{}", eps[1].j);
+    }
+
+    #[test]
+    fn scenarios_round_trip_through_the_run_spec() {
+        let mut lib = Library::builtin();
+        let sc = lib.select(&["all".into()]).unwrap();
+        let back = from_toml(&to_toml(&sc)).unwrap();
+        assert_eq!(back.len(), sc.len());
+        for (a, b) in sc.iter().zip(&back) {
+            assert_eq!((&a.name, &a.headline, &a.metrics, a.onset, &a.road), (&b.name, &b.headline, &b.metrics, b.onset, &b.road));
+            assert_eq!(a.config(&Config::default()).unwrap(), b.config(&Config::default()).unwrap());
+        }
+    }
+}

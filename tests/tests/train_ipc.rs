@@ -26,7 +26,14 @@ fn run(env: EnvChoice, dir: &str) -> train::TrainResult {
     let mut config = Config { observation: preset.observation, ..Default::default() };
     config.sim.duration = 2.0;
     let opts = TrainOptions {
-        spec: RunSpec { pipeline: Pipeline::Neuro, preset, config_json: config.to_json(), seed: 9, env, scenarios: String::new() },
+        spec: RunSpec {
+            pipeline: Pipeline::Neuro,
+            preset,
+            config_json: config.to_json(),
+            seed: 9,
+            env,
+            scenarios: String::new(),
+        },
         out: out.clone(),
         resume: false,
         stop_after: None,

@@ -101,19 +101,20 @@ fn benchmark_over_scenarios_writes_the_tables_and_agrees_with_evaluate() {
     assert!(settle > 0.0 && settle < 1.5, "{settle}");
 
     // evaluate --scenario computes the same numbers as the grid's cell
-    let e = ok(bin()
-        .args(["evaluate", "--policy", "lqr", "--scenario", "bump", "--json"])
-        .output()
-        .unwrap());
+    let e = ok(bin().args(["evaluate", "--policy", "lqr", "--scenario", "bump", "--json"]).output().unwrap());
     let v: serde_json::Value = serde_json::from_str(&e).unwrap();
     let bump = rows.iter().find(|r| r["scenario"] == "bump" && r["policy"] == "lqr").unwrap();
     for k in ["passenger_vdv", "body_acc_peak", "settling_time"] {
         assert_eq!(v[k].as_f64().unwrap(), bump[k].parse::<f64>().unwrap(), "{k}");
     }
-    assert_eq!(v["improvement_pct"]["passenger_vdv"].as_f64().unwrap(), bump["improvement_pct"].parse::<f64>().unwrap());
+    assert_eq!(
+        v["improvement_pct"]["passenger_vdv"].as_f64().unwrap(),
+        bump["improvement_pct"].parse::<f64>().unwrap()
+    );
 
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
-    for s in ["## At a glance", "| iso-c-20 | J |", "| bump | passenger_vdv |", "**beats passive**", "## my-kerb-down"] {
+    for s in ["## At a glance", "| iso-c-20 | J |", "| bump | passenger_vdv |", "**beats passive**", "## my-kerb-down"]
+    {
         assert!(md.contains(s), "results.md lacks {s:?}:\n{md}");
     }
     let png = std::fs::read(out.join("improvement.png")).unwrap();
@@ -129,7 +130,8 @@ fn bad_scenarios_are_errors_naming_the_scenario_and_the_key() {
     let e = err(bin().args(["evaluate", "--policy", "lqr", "--scenario", "nope"]).output().unwrap());
     assert!(e.contains("unknown scenario \"nope\""), "{e}");
     // a preview policy on a road without look-ahead
-    let e = err(bin().args(["benchmark", "--scenarios", "bump", "--policies", "preview-lqr", "--quiet"]).output().unwrap());
+    let e =
+        err(bin().args(["benchmark", "--scenarios", "bump", "--policies", "preview-lqr", "--quiet"]).output().unwrap());
     assert!(e.contains("scenario \"bump\"") && e.contains("road.source"), "{e}");
     let dir = tmp("bad");
     for (text, want) in [

@@ -45,7 +45,14 @@ fn opts(preset: Preset, pipeline: Pipeline, seed: u64, out: &Path) -> TrainOptio
     let mut config = Config { observation: preset.observation, ..Default::default() };
     config.sim.duration = 4.0;
     TrainOptions {
-        spec: RunSpec { pipeline, preset, config_json: config.to_json(), seed, env: EnvChoice::Local, scenarios: String::new() },
+        spec: RunSpec {
+            pipeline,
+            preset,
+            config_json: config.to_json(),
+            seed,
+            env: EnvChoice::Local,
+            scenarios: String::new(),
+        },
         out: out.to_path_buf(),
         resume: false,
         stop_after: None,

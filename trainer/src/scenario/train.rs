@@ -8,6 +8,11 @@
 //! `r_s = m_s / m_s,passive` (inverted for a larger-is-better metric), plus a penalty for every
 //! fraction of the time it spends more than the passive car on the bump stops or with a tyre off
 //! the road: `P_s = 1000 · (max(0, Δ bump_stop_fraction) + max(0, Δ tyre_liftoff_fraction))`.
+//! On a random road lift-off is rare (1e-5 of the time on class C at 20 m/s) and a few roads of a
+//! generation cannot estimate it, but it is the tail of a nearly Gaussian dynamic tyre load:
+//! `P(F_dyn < −F_static) = Φ(−F_static / σ)` rises with the load's RMS σ. So a random road adds
+//! `1 · (max(0, σ_f/σ_f,passive − 1) + max(0, σ_r/σ_r,passive − 1))`, which holds the lift-off time
+//! where passive has it by holding σ.
 //! Its score is the weighted mean `Σ w_s (r_s + P_s) / Σ w_s` (weights: the scenarios'
 //! `weight`, or `NAME:W` on the command line), so the passive car scores exactly 1, and the GA
 //! maximises 1/score as it maximises 1/J̄ on one road. A car that diverges scores
@@ -33,7 +38,11 @@ pub const DIVERGED_RATIO: f64 = 100.0;
 /// The weight of bump-stop and lift-off time above the passive car's in the score.
 pub const SAFETY_PENALTY: f64 = 1000.0;
 
+/// The weight of a dynamic tyre-load RMS above the passive car's on a random road.
+pub const TYRE_LOAD_PENALTY: f64 = 1.0;
+
 struct Part {
+    random: bool,
     headline: String,
     weight: f64,
     eval: LocalEvaluator,
@@ -80,12 +89,17 @@ impl ScenarioEvaluator {
                 .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", sc.name))?;
             if let Some(s) = &spec {
                 if s.obs_dim != eval.spec().obs_dim {
-                    bail!("scenario {:?}: its observation has {} channels, not {}", sc.name, eval.spec().obs_dim, s.obs_dim);
+                    bail!(
+                        "scenario {:?}: its observation has {} channels, not {}",
+                        sc.name,
+                        eval.spec().obs_dim,
+                        s.obs_dim
+                    );
                 }
             } else {
                 spec = Some(eval.spec().clone());
             }
-            parts.push(Part { headline: sc.headline.clone(), weight: sc.weight, eval });
+            parts.push(Part { random: !sc.deterministic, headline: sc.headline.clone(), weight: sc.weight, eval });
         }
         if parts.iter().map(|p| p.weight).sum::<f64>() <= 0.0 {
             bail!("--scenarios: the weights sum to 0");
@@ -110,9 +124,9 @@ impl Evaluator for ScenarioEvaluator {
                 continue;
             }
             let h = part.headline.as_str();
-            let names = [h, "bump_stop_fraction", "tyre_liftoff_fraction"];
+            let names = [h, "bump_stop_fraction", "tyre_liftoff_fraction", "front_tyre_load_rms", "rear_tyre_load_rms"];
             let rows = part.eval.evaluate_cars(&mut all, seed, &names)?;
-            let agg = |cars: &[Option<Vec<f64>>]| -> Option<[f64; 3]> {
+            let agg = |cars: &[Option<Vec<f64>>]| -> Option<[f64; 5]> {
                 let vals: Option<Vec<&Vec<f64>>> = cars.iter().map(|c| c.as_ref()).collect();
                 let vals = vals?;
                 Some(std::array::from_fn(|m| {
@@ -127,8 +141,12 @@ impl Evaluator for ScenarioEvaluator {
                     Some(v) if !v[0].is_finite() => DIVERGED_RATIO,
                     Some(v) => {
                         let ratio = if higher_is_better(h) { p[0] / v[0].max(1e-12) } else { v[0] / p[0] };
-                        ratio.min(DIVERGED_RATIO)
-                            + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0))
+                        let mut r = ratio.min(DIVERGED_RATIO)
+                            + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
+                        if part.random {
+                            r += TYRE_LOAD_PENALTY * ((v[3] / p[3] - 1.0).max(0.0) + (v[4] / p[4] - 1.0).max(0.0));
+                        }
+                        r
                     }
                 };
                 *s += part.weight * r / wsum;
@@ -202,7 +220,10 @@ mod tests {
         let back = from_toml(&to_toml(&sc)).unwrap();
         assert_eq!(back.len(), sc.len());
         for (a, b) in sc.iter().zip(&back) {
-            assert_eq!((&a.name, &a.headline, &a.metrics, a.onset, &a.road), (&b.name, &b.headline, &b.metrics, b.onset, &b.road));
+            assert_eq!(
+                (&a.name, &a.headline, &a.metrics, a.onset, &a.road),
+                (&b.name, &b.headline, &b.metrics, b.onset, &b.road)
+            );
             assert_eq!(a.config(&Config::default()).unwrap(), b.config(&Config::default()).unwrap());
         }
     }

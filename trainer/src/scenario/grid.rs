@@ -211,6 +211,18 @@ pub fn rows(results: &ScenarioResults) -> Vec<ScenarioRow> {
         .collect()
 }
 
+/// How a policy is labelled in tables and legends: a policy file by its last two path
+/// components (the run folder and the file), a baseline by its spec.
+pub fn label(spec: &str) -> String {
+    let p = Path::new(spec);
+    if spec.contains(std::path::MAIN_SEPARATOR) && p.components().count() > 2 {
+        let c: Vec<_> = p.components().rev().take(2).collect();
+        format!("{}/{}", c[1].as_os_str().to_string_lossy(), c[0].as_os_str().to_string_lossy())
+    } else {
+        spec.to_string()
+    }
+}
+
 fn mode_name(m: ControlMode) -> &'static str {
     match m {
         ControlMode::Passive => "passive",
@@ -304,7 +316,7 @@ pub fn markdown(results: &ScenarioResults, rows: &[ScenarioRow]) -> String {
     let mut header = String::from("| scenario | headline | passive |");
     let mut sep = String::from("|---|---|---:|");
     for p in policies.iter().filter(|p| *p != "passive") {
-        write!(header, " {p} |").unwrap();
+        write!(header, " {} |", label(p)).unwrap();
         sep.push_str("---:|");
     }
     writeln!(s, "{header}\n{sep}").unwrap();
@@ -371,7 +383,7 @@ pub fn markdown(results: &ScenarioResults, rows: &[ScenarioRow]) -> String {
         writeln!(s, "{header}\n{sep}").unwrap();
         for p in &policies {
             if let Some(r) = get(p, &sc.name) {
-                write!(s, "| {p} |").unwrap();
+                write!(s, "| {} |", label(p)).unwrap();
                 for m in &sc.metrics {
                     write!(s, " {} |", fmt_value(r.get(m))).unwrap();
                 }
@@ -465,7 +477,7 @@ pub fn plot(results: &ScenarioResults, rows: &[ScenarioRow], stem: &Path) -> Res
             chart
                 .draw_series(bars)
                 .map_err(err)?
-                .label(p.clone())
+                .label(label(p))
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
         }
         chart.draw_series(std::iter::once(PathElement::new(vec![(0.0, 0.0), (0.0, ns as f64)], BLACK))).map_err(err)?;

@@ -304,7 +304,8 @@ pub fn rows(results: &GridResults) -> Vec<Row> {
 // ---------------------------------------------------------------------------------------------
 // Output files
 
-fn mode_name(m: ControlMode) -> &'static str {
+/// The config spelling of a control mode.
+pub fn mode_name(m: ControlMode) -> &'static str {
     match m {
         ControlMode::Passive => "passive",
         ControlMode::Active => "active",

@@ -17,6 +17,7 @@
 
 use super::{aggregate, improvement_pct, metric_names, run, Scenario, ScenarioRun};
 use crate::baselines::by_name;
+use crate::bench::mode_name;
 use anyhow::Result;
 use halfcar_env::params::{Config, ControlMode};
 use halfcar_env::BatchEnv;
@@ -220,14 +221,6 @@ pub fn label(spec: &str) -> String {
         format!("{}/{}", c[1].as_os_str().to_string_lossy(), c[0].as_os_str().to_string_lossy())
     } else {
         spec.to_string()
-    }
-}
-
-fn mode_name(m: ControlMode) -> &'static str {
-    match m {
-        ControlMode::Passive => "passive",
-        ControlMode::Active => "active",
-        ControlMode::SemiActive => "semi_active",
     }
 }
 

@@ -95,9 +95,7 @@ fn run_scenario(args: &EvaluateArgs, config: &Config, name: &str) -> anyhow::Res
         return Ok(());
     }
     println!(
-        "policy: {}
-scenario: {} ({}; {} car{})
-",
+        "policy: {}\nscenario: {} ({}; {} car{})\n",
         r.description,
         sc.name,
         sc.description,

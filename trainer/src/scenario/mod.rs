@@ -14,7 +14,7 @@ use halfcar_env::params::{Config, ControlMode, RoadSource};
 use halfcar_env::road::speed::SpeedProfile;
 use halfcar_protocol::{Metrics, StepBuffers, VecEnv};
 use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 pub mod grid;
 pub mod train;
@@ -479,12 +479,6 @@ pub fn run(
         settling,
         car_steps: (steps * cars) as u64,
     })
-}
-
-/// The library's text and the folder its relative files are read from, for `--scenario-file`
-/// users who want to start from the built-in file.
-pub fn builtin_source() -> (&'static str, PathBuf) {
-    (BUILTIN, PathBuf::from(BUILTIN_DIR))
 }
 
 #[cfg(test)]

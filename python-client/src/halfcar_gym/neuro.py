@@ -421,13 +421,25 @@ class Ga:
                 pop.append([(2.0 * rng.uniform() - 1.0) * enc[1] for _ in range(genes)])
         return cls(config, genes, 0, pop, rng)
 
+    def _array(self) -> np.ndarray:
+        """The population as a ``(population, genes)`` array, float64 (real genes) or uint8 (bits);
+        kept while ``population`` is the same list (converting 512 × 194 floats costs ~3 ms, and
+        the driver needs the array three times a generation, while the actors wait). Read only."""
+        cache = getattr(self, "_cache", None)
+        if cache is not None and cache[0] is self.population:
+            return cache[1]
+        real = self.config.encoding[0] == "real"
+        arr = np.array(self.population, dtype=np.float64 if real else np.uint8).reshape(len(self.population), -1)
+        self._cache = (self.population, arr)
+        return arr
+
     def decoded(self) -> np.ndarray:
         """Gene vectors of the population, ``(population, genes)`` float64."""
         enc = self.config.encoding
         if enc[0] == "real":
-            return np.array(self.population, dtype=np.float64).reshape(len(self.population), -1)
+            return self._array().copy()
         _, bits, lo, hi = enc
-        codes = np.array(self.population, dtype=np.int64).reshape(len(self.population), -1, bits)
+        codes = self._array().astype(np.int64).reshape(len(self.population), -1, bits)
         v = codes @ (np.int64(1) << np.arange(bits - 1, -1, -1, dtype=np.int64))
         # decode_gene's operations in its order, element by element
         return lo + (hi - lo) * v.astype(np.float64) / float((1 << bits) - 1)
@@ -445,7 +457,7 @@ class Ga:
             raise ValueError(f"{len(fitness)} fitness values for a population of {n}")
         order = ranking(fitness)
         real = cfg.encoding[0] == "real"
-        pop = np.array(self.population, dtype=np.float64 if real else np.uint8).reshape(n, -1)
+        pop = self._array()
         length = pop.shape[1]
         nxt = np.empty_like(pop)
         k = cfg.elites
@@ -478,6 +490,7 @@ class Ga:
                 nxt[k] = b
                 k += 1
         self.population = nxt.tolist()
+        self._cache = (self.population, nxt)
         self.generation += 1
 
     def state(self) -> dict[str, Any]:
@@ -486,7 +499,7 @@ class Ga:
         import base64
 
         real = self.config.encoding[0] == "real"
-        arr = np.array(self.population, dtype="<f8" if real else np.uint8).reshape(len(self.population), -1)
+        arr = self._array().astype("<f8" if real else np.uint8, copy=False)
         return {
             "generation": self.generation,
             "population_b64": base64.b64encode(arr.tobytes()).decode(),

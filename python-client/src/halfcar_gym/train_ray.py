@@ -27,6 +27,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -181,9 +182,30 @@ def run(
     bar = _Progress(preset.ga.generations, ga.generation, quiet)
     done = 0
     steps = backend.spec(tcfg)["max_episode_steps"]
+    # The files of generation g are written on a thread while generation g + 1 is evaluated (the
+    # main thread then waits on the actors, without the GIL): they cost the driver 1-7 ms a
+    # generation (64-512 individuals) during which the actors would wait. One write at a time, in
+    # order; a kill before it lands leaves the previous checkpoint, from which --resume repeats a
+    # generation with the same result.
+    writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="halfcar-ckpt")
+    pending: Future[None] | None = None
+
+    def flush() -> None:
+        nonlocal pending
+        if pending is not None:
+            pending.result()
+            pending = None
+
+    def write_files(ck: dict[str, Any], log: list[LogRow], timings: list[tuple[float, float, int]]) -> None:
+        write_atomic(out / "checkpoint.json", json.dumps(ck).encode())
+        _write_log(out, log)
+        if timings:
+            _write_ray_log(out, timings, steps)
+
     try:
         while champion is None:
             if stop_after is not None and done == stop_after:
+                flush()
                 return {"interrupted": True, "log": rows}
             res = generation(ga, preset, ev, seed, evaluations, lambda: wall0 + time.perf_counter() - t0)
             evaluations = res.evaluations
@@ -198,13 +220,14 @@ def run(
                 "wall_s": res.row.wall_s,
                 "champion": champion,
             }
-            write_atomic(out / "checkpoint.json", json.dumps(ck).encode())
-            _write_log(out, rows)
-            if getattr(backend, "timings", None):
-                _write_ray_log(out, backend.timings, steps)  # type: ignore[attr-defined]
+            flush()
+            timings = list(getattr(backend, "timings", None) or [])
+            pending = writer.submit(write_files, ck, list(rows), timings)
             bar.update(res.row)
             done += 1
+        flush()
     finally:
+        writer.shutdown(wait=True)
         bar.close()
 
     # held-out roads: the champion and the passive car (an all-zero network acts 0 exactly)

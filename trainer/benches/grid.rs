@@ -26,27 +26,15 @@ fn main() {
         env: "local".into(),
         config: Config::default(),
     };
-    let mut times = Vec::new();
-    let mut last = None;
-    for i in 0..reps.max(1) {
+    let (r, med, reps_run) = repeat("grid", reps, || {
         let r = run_grid(&grid, None).expect("grid runs");
-        println!(
-            "grid rep {i}: {:.3} s wall, {} car-steps, {:.1} M car-steps/s ({} threads)",
-            r.wall_seconds,
-            r.car_steps,
-            r.car_steps_per_second() / 1e6,
-            r.threads
-        );
-        times.push(r.wall_seconds);
-        last = Some(r);
-    }
-    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let med = times[times.len() / 2];
-    let r = last.expect("at least one rep");
+        let stats = (r.wall_seconds, r.car_steps, r.threads);
+        (r, stats)
+    });
     println!(
         "grid 4 policies x 4 roads x 3 speeds x 64 seeds x 10 s: median {:.3} s wall over {} reps, {:.1} M car-steps/s",
         med,
-        times.len(),
+        reps_run,
         r.car_steps as f64 / med / 1e6
     );
     if let Ok(dir) = std::env::var("GRID_OUT") {
@@ -70,27 +58,34 @@ fn scenarios(reps: usize) {
         seed: 0,
         config: Config::default(),
     };
-    let mut times = Vec::new();
-    let mut steps = 0;
-    for i in 0..reps.max(1) {
+    let (r, med, reps_run) = repeat("scenario grid", reps, || {
         let r = run_grid(&grid, None).expect("scenario grid runs");
-        println!(
-            "scenario grid rep {i}: {:.3} s wall, {} car-steps, {:.1} M car-steps/s ({} threads)",
-            r.wall_seconds,
-            r.car_steps,
-            r.car_steps as f64 / r.wall_seconds / 1e6,
-            r.threads
-        );
-        times.push(r.wall_seconds);
-        steps = r.car_steps;
-    }
-    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let med = times[times.len() / 2];
+        let stats = (r.wall_seconds, r.car_steps, r.threads);
+        (r, stats)
+    });
     println!(
         "scenario grid 7 policies ({trained} the 7th) x {} scenarios x 64 seeds: median {:.3} s wall over {} reps, {:.1} M car-steps/s",
         grid.scenarios.len(),
         med,
-        times.len(),
-        steps as f64 / med / 1e6
+        reps_run,
+        r.car_steps as f64 / med / 1e6
     );
+}
+
+/// Runs `run` `reps` times (at least once), printing each repetition's wall time, car-steps and
+/// threads; returns the last result, the median wall time and the repetitions run.
+fn repeat<R>(what: &str, reps: usize, mut run: impl FnMut() -> (R, (f64, u64, usize))) -> (R, f64, usize) {
+    let mut times = Vec::new();
+    let mut last = None;
+    for i in 0..reps.max(1) {
+        let (r, (wall, steps, threads)) = run();
+        println!(
+            "{what} rep {i}: {wall:.3} s wall, {steps} car-steps, {:.1} M car-steps/s ({threads} threads)",
+            steps as f64 / wall / 1e6
+        );
+        times.push(wall);
+        last = Some(r);
+    }
+    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    (last.expect("at least one rep"), times[times.len() / 2], times.len())
 }

@@ -304,6 +304,15 @@ pub fn rows(results: &GridResults) -> Vec<Row> {
 // ---------------------------------------------------------------------------------------------
 // Output files
 
+/// A CSV field, quoted (RFC 4180) when it holds a comma, a quote or a line break.
+pub fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
 /// The config spelling of a control mode.
 pub fn mode_name(m: ControlMode) -> &'static str {
     match m {
@@ -327,11 +336,7 @@ pub fn csv(rows: &[Row]) -> String {
     }
     s.push('\n');
     for r in rows {
-        let policy = if r.policy.contains([',', '"']) {
-            format!("\"{}\"", r.policy.replace('"', "\"\""))
-        } else {
-            r.policy.clone()
-        };
+        let policy = csv_field(&r.policy);
         write!(s, "{policy},{},{},{},{}", mode_name(r.mode), r.road, r.speed, r.seeds).unwrap();
         for iv in r.metrics.iter().map(|m| m.1).chain([r.j_vs_passive_pct]) {
             write!(s, ",{},{},{}", iv.mean, iv.lo, iv.hi).unwrap();

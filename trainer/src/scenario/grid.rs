@@ -17,7 +17,7 @@
 
 use super::{aggregate, improvement_pct, metric_names, run, Scenario, ScenarioRun};
 use crate::baselines::by_name;
-use crate::bench::mode_name;
+use crate::bench::{csv_field, mode_name};
 use anyhow::Result;
 use halfcar_env::params::{Config, ControlMode};
 use halfcar_env::BatchEnv;
@@ -221,14 +221,6 @@ pub fn label(spec: &str) -> String {
         format!("{}/{}", c[1].as_os_str().to_string_lossy(), c[0].as_os_str().to_string_lossy())
     } else {
         spec.to_string()
-    }
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
     }
 }
 

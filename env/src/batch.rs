@@ -63,7 +63,8 @@ use crate::metrics::{WkFilter, METRIC_NAMES};
 use crate::model::{
     derivatives, fast_max, rk4_combine, static_equilibrium, static_tyre_loads, Plant, StrutInput, STATE_NAMES,
 };
-use crate::params::{Config, ControlMode, ObservationPreset, RearRoad, RoadSource};
+use crate::params::{Config, ControlMode, ObservationPreset, Precision, RearRoad, RoadSource};
+use crate::real::Real;
 use crate::rng;
 use crate::road::{history_len, rear_delay_steps, rng_start, start, Course, RoadFilter};
 use crate::team::Team;
@@ -91,111 +92,151 @@ pub const DIVERGENCE_LIMIT: f64 = 0.5;
 /// GA scores a diverged car with (`halfcar_trainer::train::DIVERGED_J`).
 pub const DIVERGED_COST: f64 = 100.0;
 
-type L = [f64; LANES];
-const Z: L = [0.0; LANES];
+/// One value per lane of a tile, in the kernel's precision `R`.
+type L<R> = [R; LANES];
+/// Physics steps an f32 tile sums in f32 before it adds the block to its f64 totals: the block's
+/// relative rounding error stays below 64 float32 ulps (4·10⁻⁶, and ~√64 ulps typically), where
+/// summing an episode of 10⁷ samples in f32 would lose every digit.
+const FLUSH: u32 = 64;
 
-/// Per-tile state, structure of arrays over `LANES` cars.
+/// The sums over an episode's samples behind the metrics, one lane array per quantity: of the 7
+/// outputs and their squares, J, a_w², lift-off, the forces' squares, the stepper angles, the
+/// sample count, a_w⁴ (VDV) and bump-stop contact.
 #[derive(Clone, Debug)]
-struct Tile {
-    x: [L; 10],
-    qf: L,
-    qr: L,
-    rng: [u64; LANES],
-    wk: [L; 8],
-    // outputs at the current state
-    acc_b: L,
-    acc_th: L,
-    acc_p: L,
-    // physics steps since the episode started
-    steps: L,
-    pending: [bool; LANES],
-    // accumulators (warm-up excluded)
-    sum: [L; 7],
-    sumsq: [L; 7],
-    j_sum: L,
-    aw_sq: L,
-    liftoff: L,
-    fsq_f: L,
-    fsq_r: L,
-    peak: L,
-    ang_sum_f: L,
-    ang_sum_r: L,
-    samples: L,
-    // transient metrics (MODEL.md §10): peak |body, pitch, passenger acceleration|, max |travel|
-    // front/rear, max dynamic tyre force front/rear, Σ a_w⁴, MTVV's running mean square (from
-    // the episode start) and its maximum, physics steps beyond a travel limit
-    acc_peak: [L; 3],
-    travel_max: [L; 2],
-    tyre_max: [L; 2],
-    vdv4: L,
-    mtvv_run: L,
-    mtvv_max: L,
-    stops: L,
-    /// front-road history for the delayed rear road: `hist_len` slots, ring indexed by `pos`
-    hist: Vec<L>,
+struct Sums<T> {
+    sum: [[T; LANES]; 7],
+    sumsq: [[T; LANES]; 7],
+    j_sum: [T; LANES],
+    aw_sq: [T; LANES],
+    liftoff: [T; LANES],
+    fsq_f: [T; LANES],
+    fsq_r: [T; LANES],
+    ang_sum_f: [T; LANES],
+    ang_sum_r: [T; LANES],
+    samples: [T; LANES],
+    vdv4: [T; LANES],
+    stops: [T; LANES],
 }
 
-impl Tile {
-    fn new(hist_len: usize) -> Self {
+impl<T: Real> Sums<T> {
+    fn zero() -> Self {
+        let z = [T::zero(); LANES];
         Self {
-            x: [Z; 10],
-            qf: Z,
-            qr: Z,
-            rng: [0; LANES],
-            wk: [Z; 8],
-            acc_b: Z,
-            acc_th: Z,
-            acc_p: Z,
-            steps: Z,
-            pending: [false; LANES],
-            sum: [Z; 7],
-            sumsq: [Z; 7],
-            j_sum: Z,
-            aw_sq: Z,
-            liftoff: Z,
-            fsq_f: Z,
-            fsq_r: Z,
-            peak: Z,
-            ang_sum_f: Z,
-            ang_sum_r: Z,
-            samples: Z,
-            acc_peak: [Z; 3],
-            travel_max: [Z; 2],
-            tyre_max: [[f64::NEG_INFINITY; LANES]; 2],
-            vdv4: Z,
-            mtvv_run: Z,
-            mtvv_max: Z,
-            stops: Z,
-            hist: vec![Z; hist_len],
+            sum: [z; 7],
+            sumsq: [z; 7],
+            j_sum: z,
+            aw_sq: z,
+            liftoff: z,
+            fsq_f: z,
+            fsq_r: z,
+            ang_sum_f: z,
+            ang_sum_r: z,
+            samples: z,
+            vdv4: z,
+            stops: z,
         }
     }
 
-    fn clear_metrics(&mut self, l: usize) {
-        for k in 0..7 {
-            self.sum[k][l] = 0.0;
-            self.sumsq[k][l] = 0.0;
-        }
-        for a in [
+    /// Every lane array, in a fixed order.
+    fn arrays_mut(&mut self) -> impl Iterator<Item = &mut [T; LANES]> {
+        self.sum.iter_mut().chain(&mut self.sumsq).chain([
             &mut self.j_sum,
             &mut self.aw_sq,
             &mut self.liftoff,
             &mut self.fsq_f,
             &mut self.fsq_r,
-            &mut self.peak,
             &mut self.ang_sum_f,
             &mut self.ang_sum_r,
             &mut self.samples,
             &mut self.vdv4,
-            &mut self.mtvv_max,
             &mut self.stops,
-        ] {
-            a[l] = 0.0;
+        ])
+    }
+
+    fn clear_lane(&mut self, l: usize) {
+        for a in self.arrays_mut() {
+            a[l] = T::zero();
         }
-        for a in self.acc_peak.iter_mut().chain(&mut self.travel_max) {
-            a[l] = 0.0;
+    }
+}
+
+/// Zeros in precision `R`.
+#[inline(always)]
+fn zeros<R: Real>() -> L<R> {
+    [R::zero(); LANES]
+}
+
+/// Per-tile state, structure of arrays over `LANES` cars, in precision `R` (the mechanical state,
+/// the road, the Wk filter's state, the outputs and the extremes) and f64 (the sums).
+#[derive(Clone, Debug)]
+struct Tile<R> {
+    x: [L<R>; 10],
+    qf: L<R>,
+    qr: L<R>,
+    rng: [u64; LANES],
+    wk: [L<R>; 8],
+    // outputs at the current state
+    acc_b: L<R>,
+    acc_th: L<R>,
+    acc_p: L<R>,
+    // physics steps since the episode started
+    steps: [u32; LANES],
+    pending: [bool; LANES],
+    // the sums behind the metrics (warm-up excluded), in `R`; in f32 the running block of at most
+    // `FLUSH` physics steps, whose values [`Lanes::flush`] adds to the f64 `totals`
+    sums: Sums<R>,
+    totals: Option<Box<Sums<f64>>>,
+    unflushed: u32,
+    peak: L<R>,
+    // transient metrics (MODEL.md §10): peak |body, pitch, passenger acceleration|, max |travel|
+    // front/rear, max dynamic tyre force front/rear, Σ a_w⁴, MTVV's running mean square (from
+    // the episode start) and its maximum, physics steps beyond a travel limit
+    acc_peak: [L<R>; 3],
+    travel_max: [L<R>; 2],
+    tyre_max: [L<R>; 2],
+    mtvv_run: L<R>,
+    mtvv_max: L<R>,
+    /// front-road history for the delayed rear road: `hist_len` slots, ring indexed by `pos`
+    hist: Vec<L<R>>,
+}
+
+impl<R: Lanes> Tile<R> {
+    fn new(hist_len: usize) -> Self {
+        let z = zeros::<R>();
+        Self {
+            x: [z; 10],
+            qf: z,
+            qr: z,
+            rng: [0; LANES],
+            wk: [z; 8],
+            acc_b: z,
+            acc_th: z,
+            acc_p: z,
+            steps: [0; LANES],
+            pending: [false; LANES],
+            sums: Sums::zero(),
+            totals: R::blocked().then(|| Box::new(Sums::zero())),
+            unflushed: 0,
+            peak: z,
+            acc_peak: [z; 3],
+            travel_max: [z; 2],
+            tyre_max: [[R::neg_infinity(); LANES]; 2],
+            mtvv_run: z,
+            mtvv_max: z,
+            hist: vec![z; hist_len],
+        }
+    }
+
+    fn clear_metrics(&mut self, l: usize) {
+        self.sums.clear_lane(l);
+        if let Some(t) = &mut self.totals {
+            t.clear_lane(l);
+        }
+        for a in self.acc_peak.iter_mut().chain(&mut self.travel_max).chain([&mut self.peak, &mut self.mtvv_max]) {
+            a[l] = R::zero();
         }
         for a in &mut self.tyre_max {
-            a[l] = f64::NEG_INFINITY;
+            a[l] = R::neg_infinity();
         }
     }
 }
@@ -204,17 +245,17 @@ impl Tile {
 /// physics steps. Not part of [`Tile`]: a step writes them before it reads them, so they live in
 /// one scratch block per thread that stays in L1 instead of travelling with each tile's state.
 #[derive(Clone, Debug)]
-struct Held {
-    u_f: L,
-    u_r: L,
-    cef: L,
-    ccf: L,
-    cer: L,
-    ccr: L,
-    ang_f: L,
-    ang_r: L,
+struct Held<R> {
+    u_f: L<R>,
+    u_r: L<R>,
+    cef: L<R>,
+    ccf: L<R>,
+    cer: L<R>,
+    ccr: L<R>,
+    ang_f: L<R>,
+    ang_r: L<R>,
     /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
-    live: L,
+    live: L<R>,
     /// the observations of a tile, channel-major, before [`transpose_rows`] writes them as rows
     obs: ObsBlock,
 }
@@ -222,23 +263,28 @@ struct Held {
 /// Channel-major scratch for a tile's observations (`sensors` and `full`).
 type ObsBlock = [[f32; LANES]; 12];
 
-/// Constants of the hot loop, copied by value.
+/// Constants of the hot loop, copied by value, in the kernel's precision `R` (and in f64 what
+/// the episode's start, drawn in f64 in either precision, needs).
 #[derive(Clone, Copy, Debug)]
-struct Kernel {
-    plant: Plant,
-    road: RoadFilter,
+struct Kernel<R> {
+    plant: Plant<R>,
+    road: RoadFilter<R>,
+    /// the road filter in f64, for the stationary draw an episode starts from
+    road64: RoadFilter,
     delayed: bool,
     delay: (usize, f64),
+    /// `delay.1` in precision `R`
+    delay_frac: R,
     /// physics steps the front-road horizon runs ahead of the front wheel (`road.preview`)
     lead: usize,
     hist_len: usize,
-    h: f64,
-    mult: [f64; 7],
-    wk: WkFilter,
-    warmup: f64,
-    episode_phys: f64,
-    static_f: f64,
-    static_r: f64,
+    h: R,
+    mult: [R; 7],
+    wk: WkFilter<R>,
+    warmup: u32,
+    episode_phys: u32,
+    static_f: R,
+    static_r: R,
     substeps: usize,
     /// the road has a random part (`road.source = "iso8608"`)
     random: bool,
@@ -249,8 +295,8 @@ struct Kernel {
     /// the last row of the course's tables
     last: usize,
     /// MTVV's running mean square: `e^{−Δt/τ}` and `Δt/τ`, τ = 1 s
-    mtvv_decay: f64,
-    mtvv_gain: f64,
+    mtvv_decay: R,
+    mtvv_gain: R,
 }
 
 /// Advances every lane of a tile by one control period; writes the mean cost per lane.
@@ -261,7 +307,7 @@ struct Kernel {
 /// hence the same bits, at the speed of an `x86-64-v3` build (the software fallback steps ~15×
 /// slower).
 #[inline(never)]
-fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize, lanes: usize, cost: &mut L) {
+fn advance_tile<R: Lanes>(t: &mut Tile<R>, u: &Held<R>, k: &Kernel<R>, c: &Course, pos: usize, lanes: usize, cost: &mut L<R>) {
     #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
     if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports both features the function is compiled for.
@@ -273,14 +319,14 @@ fn advance_tile(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize, lane
 /// [`advance_tile`] compiled for AVX2 + FMA.
 #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn advance_tile_avx2_fma(
-    t: &mut Tile,
-    u: &Held,
-    k: &Kernel,
+unsafe fn advance_tile_avx2_fma<R: Lanes>(
+    t: &mut Tile<R>,
+    u: &Held<R>,
+    k: &Kernel<R>,
     c: &Course,
     pos: usize,
     lanes: usize,
-    cost: &mut L,
+    cost: &mut L<R>,
 ) {
     advance_tile_body(t, u, k, c, pos, lanes, cost)
 }
@@ -289,37 +335,45 @@ unsafe fn advance_tile_avx2_fma(
 /// random part (exact AR(1) step in time, or in each step's distance under a speed profile; the
 /// delayed rear road reads the front history) plus the course's deterministic part.
 #[inline(always)]
-fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lanes: usize, mom: &mut L) -> (L, L) {
+fn advance_road<R: Real>(
+    t: &mut Tile<R>,
+    k: &Kernel<R>,
+    c: &Course,
+    pos: usize,
+    s: usize,
+    lanes: usize,
+    mom: &mut L<R>,
+) -> (L<R>, L<R>) {
     // each lane's row in the course's tables (its physics steps since the episode started) and
     // the pitch moment held over the step
     let mut rows = [0u32; LANES];
     if k.det || k.profile {
         for l in 0..lanes {
-            rows[l] = (t.steps[l] as u32).min(k.last as u32 - 1);
+            rows[l] = t.steps[l].min(k.last as u32 - 1);
         }
     }
     if k.profile {
         for l in 0..lanes {
-            mom[l] = c.moment[rows[l] as usize];
+            mom[l] = R::of(c.moment[rows[l] as usize]);
         }
     }
-    let row = |_: &Tile, l: usize| rows[l] as usize;
-    let mut qf1 = Z;
-    let mut qr1 = Z;
+    let row = |_: &Tile<R>, l: usize| rows[l] as usize;
+    let mut qf1 = zeros::<R>();
+    let mut qr1 = zeros::<R>();
     if k.random {
-        let mut n1 = Z;
-        let mut n2 = Z;
+        let mut n1 = zeros::<R>();
+        let mut n2 = zeros::<R>();
         rng::normal_pairs(&mut t.rng, lanes, &mut n1, &mut n2);
         if k.delayed {
             // the newest sample is the look-ahead horizon, `lead` steps ahead of the front wheel;
             // hist_len = lead + the rear wheel's largest lag + 2, so every index is in range
             let newest = (pos + s + 1) % k.hist_len;
             let prev = (pos + s) % k.hist_len;
-            let mut horizon = Z;
+            let mut horizon = zeros::<R>();
             if k.profile {
                 for l in 0..lanes {
                     let (phi, inn) = c.ar[row(t, l)];
-                    horizon[l] = phi.mul_add(t.hist[prev][l], inn * n1[l]);
+                    horizon[l] = R::of(phi).mul_add(t.hist[prev][l], R::of(inn) * n1[l]);
                 }
             } else {
                 for l in 0..lanes {
@@ -334,24 +388,27 @@ fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lane
                 // each lane's rear wheel where the course puts it after this step
                 for l in 0..lanes {
                     let (lag, frac) = c.lag[row(t, l) + 1];
+                    let frac = R::of(frac);
                     // (front − lag) and one older, modulo hl: lag ≤ hl − 2 and front < hl, so one
                     // conditional subtraction each (an integer division per lane cost ~40 %)
                     let a = front + hl - lag;
                     let a = if a >= hl { a - hl } else { a };
                     let b = if a == 0 { hl - 1 } else { a - 1 };
-                    qr1[l] = (1.0 - frac) * t.hist[a][l] + frac * t.hist[b][l];
+                    qr1[l] = (R::one() - frac) * t.hist[a][l] + frac * t.hist[b][l];
                 }
             } else {
                 let rear_a = (front + hl - k.delay.0) % hl;
                 let rear_b = (front + hl - k.delay.0 - 1) % hl;
                 let (a, b) = (&t.hist[rear_a], &t.hist[rear_b]);
+                let frac = k.delay_frac;
                 for l in 0..lanes {
-                    qr1[l] = (1.0 - k.delay.1) * a[l] + k.delay.1 * b[l];
+                    qr1[l] = (R::one() - frac) * a[l] + frac * b[l];
                 }
             }
         } else if k.profile {
             for l in 0..lanes {
                 let (phi, inn) = c.ar[row(t, l)];
+                let (phi, inn) = (R::of(phi), R::of(inn));
                 qf1[l] = phi.mul_add(t.qf[l], inn * n1[l]);
                 qr1[l] = phi.mul_add(t.qr[l], inn * n2[l]);
             }
@@ -365,25 +422,44 @@ fn advance_road(t: &mut Tile, k: &Kernel, c: &Course, pos: usize, s: usize, lane
     if k.det {
         for l in 0..lanes {
             let i = row(t, l) + 1;
-            qf1[l] += c.det_f[i];
-            qr1[l] += c.det_r[i];
+            qf1[l] += R::of(c.det_f[i]);
+            qr1[l] += R::of(c.det_r[i]);
         }
     }
     (qf1, qr1)
 }
 
 #[inline(always)]
-fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize, lanes: usize, cost: &mut L) {
+fn advance_tile_body<R: Lanes>(
+    t: &mut Tile<R>,
+    u: &Held<R>,
+    k: &Kernel<R>,
+    c: &Course,
+    pos: usize,
+    lanes: usize,
+    cost: &mut L<R>,
+) {
     assert!(lanes <= LANES);
-    *cost = Z;
+    *cost = zeros();
     let p = k.plant;
     let h = k.h;
-    let h2 = 0.5 * h;
-    let h6 = h / 6.0;
+    let h2 = R::of(0.5) * h;
+    let h6 = h / R::of(6.0);
+    let half = R::of(0.5);
+    let (zero, neg_inf) = (R::zero(), R::neg_infinity());
     for s in 0..k.substeps {
         // the pitch moment held over the step (0 at constant speed)
-        let mut mom = Z;
+        let mut mom = zeros();
         let (qf1, qr1) = advance_road(t, k, c, pos, s, lanes, &mut mom);
+        // each lane's weight in the metrics: 0 in the warm-up and for a car waiting for its
+        // autoreset. Its own loop: the integer counter in the lane loop below (of another width
+        // than f64 or f32) kept LLVM from vectorising that loop (7 M car-steps/s against 19 M)
+        let mut weight = zeros::<R>();
+        for l in 0..lanes {
+            let steps = t.steps[l].wrapping_add(1);
+            t.steps[l] = steps;
+            weight[l] = if steps > k.warmup { u.live[l] } else { zero };
+        }
         for l in 0..lanes {
             let inp = StrutInput {
                 u_f: u.u_f[l],
@@ -394,18 +470,18 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize,
                 c_comp_r: u.ccr[l],
                 moment: mom[l],
             };
-            let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
+            let x: [R; 10] = std::array::from_fn(|i| t.x[i][l]);
             let (q0f, q0r) = (t.qf[l], t.qr[l]);
             let (q1f, q1r) = (qf1[l], qr1[l]);
-            let (qmf, qmr) = (0.5 * (q0f + q1f), 0.5 * (q0r + q1r));
+            let (qmf, qmr) = (half * (q0f + q1f), half * (q0r + q1r));
             let (k1, _) = derivatives(&x, q0f, q0r, &inp, &p);
-            let x2: [f64; 10] = std::array::from_fn(|i| h2.mul_add(k1[i], x[i]));
+            let x2: [R; 10] = std::array::from_fn(|i| h2.mul_add(k1[i], x[i]));
             let (k2, _) = derivatives(&x2, qmf, qmr, &inp, &p);
-            let x3: [f64; 10] = std::array::from_fn(|i| h2.mul_add(k2[i], x[i]));
+            let x3: [R; 10] = std::array::from_fn(|i| h2.mul_add(k2[i], x[i]));
             let (k3, _) = derivatives(&x3, qmf, qmr, &inp, &p);
-            let x4: [f64; 10] = std::array::from_fn(|i| h.mul_add(k3[i], x[i]));
+            let x4: [R; 10] = std::array::from_fn(|i| h.mul_add(k3[i], x[i]));
             let (k4, _) = derivatives(&x4, q1f, q1r, &inp, &p);
-            let xn: [f64; 10] = std::array::from_fn(|i| rk4_combine(x[i], k1[i], k2[i], k3[i], k4[i], h6));
+            let xn: [R; 10] = std::array::from_fn(|i| rk4_combine(x[i], k1[i], k2[i], k3[i], k4[i], h6));
             let (dx, f) = derivatives(&xn, q1f, q1r, &inp, &p);
             for i in 0..10 {
                 t.x[i][l] = xn[i];
@@ -422,24 +498,23 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize,
             }
             cost[l] += j;
             // ISO 2631-1 Wk on the passenger acceleration
-            let mut wk: [f64; 8] = std::array::from_fn(|i| t.wk[i][l]);
+            let mut wk: [R; 8] = std::array::from_fn(|i| t.wk[i][l]);
             let aw = k.wk.filter(dx[5], &mut wk);
             for i in 0..8 {
                 t.wk[i][l] = wk[i];
             }
-            let steps = t.steps[l] + 1.0;
-            t.steps[l] = steps;
-            let m = if steps > k.warmup { u.live[l] } else { 0.0 };
+            let m = weight[l];
+            let sums = &mut t.sums;
             for i in 0..7 {
                 let my = m * y[i];
-                t.sum[i][l] += my;
-                t.sumsq[i][l] = my.mul_add(y[i], t.sumsq[i][l]);
+                sums.sum[i][l] += my;
+                sums.sumsq[i][l] = my.mul_add(y[i], sums.sumsq[i][l]);
             }
-            t.j_sum[l] += m * j;
-            t.aw_sq[l] += m * aw * aw;
+            sums.j_sum[l] += m * j;
+            sums.aw_sq[l] += m * aw * aw;
             // a tyre whose dynamic force reaches its static load carries nothing: airborne
-            let lift = if f.f_tf >= k.static_f || f.f_tr >= k.static_r { m } else { 0.0 };
-            t.liftoff[l] += lift;
+            let lift = if f.f_tf >= k.static_f || f.f_tr >= k.static_r { m } else { zero };
+            sums.liftoff[l] += lift;
             // transient metrics; a masked sample offers 0 (or −∞) to the maxima, and a
             // non-finite one (a diverged car) is ignored by `fast_max`'s order
             for i in 0..3 {
@@ -448,26 +523,27 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize,
             let (df, dr) = (y[3].abs(), y[4].abs());
             t.travel_max[0][l] = fast_max(df * m, t.travel_max[0][l]);
             t.travel_max[1][l] = fast_max(dr * m, t.travel_max[1][l]);
-            let on = m > 0.0;
-            t.tyre_max[0][l] = fast_max(if on { f.f_tf } else { f64::NEG_INFINITY }, t.tyre_max[0][l]);
-            t.tyre_max[1][l] = fast_max(if on { f.f_tr } else { f64::NEG_INFINITY }, t.tyre_max[1][l]);
+            let on = m > zero;
+            t.tyre_max[0][l] = fast_max(if on { f.f_tf } else { neg_inf }, t.tyre_max[0][l]);
+            t.tyre_max[1][l] = fast_max(if on { f.f_tr } else { neg_inf }, t.tyre_max[1][l]);
             let aw2 = aw * aw;
-            t.vdv4[l] = (m * aw2).mul_add(aw2, t.vdv4[l]);
+            sums.vdv4[l] = (m * aw2).mul_add(aw2, sums.vdv4[l]);
             let run = k.mtvv_decay.mul_add(t.mtvv_run[l], k.mtvv_gain * aw2);
             t.mtvv_run[l] = run;
             t.mtvv_max[l] = fast_max(run * m, t.mtvv_max[l]);
             let hit = (df > p.travel_limit) | (dr > p.travel_limit);
-            t.stops[l] += if hit { m } else { 0.0 };
-            t.fsq_f[l] += m * u.u_f[l] * u.u_f[l];
-            t.fsq_r[l] += m * u.u_r[l] * u.u_r[l];
+            sums.stops[l] += if hit { m } else { zero };
+            sums.fsq_f[l] += m * u.u_f[l] * u.u_f[l];
+            sums.fsq_r[l] += m * u.u_r[l] * u.u_r[l];
             let pk = u.u_f[l].abs().max(u.u_r[l].abs()) * m;
             t.peak[l] = t.peak[l].max(pk);
-            t.ang_sum_f[l] += m * u.ang_f[l];
-            t.ang_sum_r[l] += m * u.ang_r[l];
-            t.samples[l] += m;
+            sums.ang_sum_f[l] += m * u.ang_f[l];
+            sums.ang_sum_r[l] += m * u.ang_r[l];
+            sums.samples[l] += m;
         }
+        R::flush(t);
     }
-    let inv = 1.0 / k.substeps as f64;
+    let inv = R::one() / R::of(k.substeps as f64);
     for c in cost[..lanes].iter_mut() {
         *c *= inv;
     }
@@ -475,12 +551,14 @@ fn advance_tile_body(t: &mut Tile, u: &Held, k: &Kernel, c: &Course, pos: usize,
 
 /// How the batched env turns configuration into channels and inputs.
 #[derive(Clone, Debug)]
-struct Derived {
-    kernel: Kernel,
+struct Derived<R> {
+    kernel: Kernel<R>,
     semi: SemiActiveMap,
-    passive_c: (f64, f64),
-    passive_angle: f64,
-    inv_scales: Vec<f64>,
+    passive_c: (R, R),
+    passive_angle: R,
+    inv_scales: Vec<R>,
+    /// the static tyre loads in f64, for the minimum tyre-load ratio
+    static_loads: (f64, f64),
     /// the road channels' positions in the front-road history (preview presets)
     taps: Vec<Tap>,
     /// the road every car drives, tabulated per physics step (MODEL.md §10)
@@ -524,14 +602,38 @@ fn road_taps(config: &Config) -> Vec<Tap> {
     }
 }
 
-/// N half cars stepped in lockstep; implements [`VecEnv`]. See the module docs.
+/// N half cars stepped in lockstep; implements [`VecEnv`]. See the module docs. The physics runs
+/// in the precision `sim.precision` names ([`Precision`]): one kernel, generic over [`Real`].
 #[derive(Clone, Debug)]
 pub struct BatchEnv {
+    inner: Inner,
+}
+
+/// The batch in its precision.
+#[derive(Clone, Debug)]
+enum Inner {
+    F64(Batch<f64>),
+    F32(Batch<f32>),
+}
+
+/// Evaluates `$body` with `$b` bound to the batch of either precision.
+macro_rules! with_batch {
+    ($inner:expr, $b:ident => $body:expr) => {
+        match $inner {
+            Inner::F64($b) => $body,
+            Inner::F32($b) => $body,
+        }
+    };
+}
+
+/// The batch in precision `R`.
+#[derive(Clone, Debug)]
+struct Batch<R> {
     config: Config,
     spec: EnvSpec,
     reference: PassiveReference,
-    d: Derived,
-    tiles: Vec<Tile>,
+    d: Derived<R>,
+    tiles: Vec<Tile<R>>,
     pos: usize,
     is_reset: bool,
 }
@@ -605,6 +707,49 @@ impl BatchEnv {
         if num_envs == 0 {
             return Err(EnvError::Config("num_envs = 0 is out of range: at least 1 car".into()));
         }
+        let inner = match config.sim.precision {
+            Precision::F64 => Inner::F64(Batch::new(config, num_envs)?),
+            Precision::F32 => Inner::F32(Batch::new(config, num_envs)?),
+        };
+        Ok(Self { inner })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        with_batch!(&self.inner, b => &b.config)
+    }
+
+    /// The passive reference mean squares used by the cost.
+    pub fn reference(&self) -> &PassiveReference {
+        with_batch!(&self.inner, b => &b.reference)
+    }
+
+    /// The 12-entry state of car `i` (`[mechanical 10, q_f, q_r]`), in f64 (the kernel's values
+    /// exactly, in either precision).
+    pub fn state(&self, i: usize) -> [f64; 12] {
+        with_batch!(&self.inner, b => b.state(i))
+    }
+
+    /// `(body, pitch, passenger)` accelerations of car `i` at the end of the last step.
+    pub fn accelerations(&self, i: usize) -> [f64; 3] {
+        with_batch!(&self.inner, b => b.accelerations(i))
+    }
+
+    /// [`VecEnv::reset`] with car `i` on random stream `seed + stream_of(i)` instead of
+    /// `seed + i`: several cars can drive the same road (the GA puts a whole generation in one
+    /// batch, every individual on the same K roads). `stream_of = |i| i` is `reset`.
+    pub fn reset_streams(
+        &mut self,
+        seed: u64,
+        stream_of: &dyn Fn(usize) -> u64,
+        obs: &mut [f32],
+    ) -> Result<(), EnvError> {
+        with_batch!(&mut self.inner, b => b.reset_streams(seed, stream_of, obs))
+    }
+}
+
+impl<R: Lanes> Batch<R> {
+    fn new(config: Config, num_envs: usize) -> Result<Self, EnvError> {
         let reference = PassiveReference::new(&config);
         let (obs_names, obs_scales) = observation_channels(&config);
         let sim = &config.sim;
@@ -623,35 +768,40 @@ impl BatchEnv {
         };
         let (static_f, static_r) = static_tyre_loads(&config.vehicle);
         const MTVV_TAU: f64 = 1.0;
+        let road64 = RoadFilter::new(&config.road, sim.dt);
         let kernel = Kernel {
-            plant: Plant::from_config(&config),
-            road: RoadFilter::new(&config.road, sim.dt),
+            plant: Plant::from_config(&config).to(),
+            road: road64.to(),
+            road64,
             delayed,
             delay,
+            delay_frac: R::of(delay.1),
             lead,
             hist_len,
-            h: sim.dt,
-            mult: reference.cost_multipliers(&config.cost.weights),
-            wk: WkFilter::new(sim.dt),
-            warmup: sim.warmup_steps() as f64,
-            episode_phys: episode_phys as f64,
-            static_f,
-            static_r,
+            h: R::of(sim.dt),
+            mult: reference.cost_multipliers(&config.cost.weights).map(R::of),
+            wk: WkFilter::new(sim.dt).to(),
+            // both below 2^32: `Config::validate` bounds an episode's physics steps
+            warmup: sim.warmup_steps() as u32,
+            episode_phys: episode_phys as u32,
+            static_f: R::of(static_f),
+            static_r: R::of(static_r),
             substeps: sim.substeps as usize,
             random,
             det: !course.surface.is_empty(),
             profile,
             last: course.len - 1,
-            mtvv_decay: (-sim.dt / MTVV_TAU).exp(),
-            mtvv_gain: sim.dt / MTVV_TAU,
+            mtvv_decay: R::of((-sim.dt / MTVV_TAU).exp()),
+            mtvv_gain: R::of(sim.dt / MTVV_TAU),
         };
         let passive_c = config.damper.coefficients();
         let d = Derived {
             kernel,
             semi: SemiActiveMap::new(&config.damper, &config.control),
-            passive_c,
-            passive_angle: stepper_angle_deg(0.5 * (passive_c.0 + passive_c.1)),
-            inv_scales: obs_scales.iter().map(|s| 1.0 / s).collect(),
+            passive_c: (R::of(passive_c.0), R::of(passive_c.1)),
+            passive_angle: R::of(stepper_angle_deg(0.5 * (passive_c.0 + passive_c.1))),
+            inv_scales: obs_scales.iter().map(|s| R::of(1.0 / s)).collect(),
+            static_loads: (static_f, static_r),
             taps: road_taps(&config),
             course: Arc::new(course),
         };
@@ -669,32 +819,20 @@ impl BatchEnv {
         Ok(Self { config, spec, reference, d, tiles, pos: 0, is_reset: false })
     }
 
-    /// The configuration.
-    pub fn config(&self) -> &Config {
-        &self.config
-    }
-
-    /// The passive reference mean squares used by the cost.
-    pub fn reference(&self) -> &PassiveReference {
-        &self.reference
-    }
-
-    /// The 12-entry state of car `i` (`[mechanical 10, q_f, q_r]`).
-    pub fn state(&self, i: usize) -> [f64; 12] {
+    fn state(&self, i: usize) -> [f64; 12] {
         let (t, l) = (&self.tiles[i / LANES], i % LANES);
         let mut s = [0.0; 12];
         for k in 0..10 {
-            s[k] = t.x[k][l];
+            s[k] = t.x[k][l].wide();
         }
-        s[10] = t.qf[l];
-        s[11] = t.qr[l];
+        s[10] = t.qf[l].wide();
+        s[11] = t.qr[l].wide();
         s
     }
 
-    /// `(body, pitch, passenger)` accelerations of car `i` at the end of the last step.
-    pub fn accelerations(&self, i: usize) -> [f64; 3] {
+    fn accelerations(&self, i: usize) -> [f64; 3] {
         let (t, l) = (&self.tiles[i / LANES], i % LANES);
-        [t.acc_b[l], t.acc_th[l], t.acc_p[l]]
+        [t.acc_b[l].wide(), t.acc_th[l].wide(), t.acc_p[l].wide()]
     }
 
     /// Number of cars whose observation is written (the rest of the last tile is padding).
@@ -702,10 +840,7 @@ impl BatchEnv {
         self.spec.num_envs
     }
 
-    /// [`VecEnv::reset`] with car `i` on random stream `seed + stream_of(i)` instead of
-    /// `seed + i`: several cars can drive the same road (the GA puts a whole generation in one
-    /// batch, every individual on the same K roads). `stream_of = |i| i` is `reset`.
-    pub fn reset_streams(
+    fn reset_streams(
         &mut self,
         seed: u64,
         stream_of: &dyn Fn(usize) -> u64,
@@ -743,32 +878,35 @@ impl BatchEnv {
     }
 }
 
-/// Starts a new episode in lane `l` of tile `t` (stream state already set).
-fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, c: &Course, pos: usize) {
+/// Starts a new episode in lane `l` of tile `t` (stream state already set). The road an episode
+/// starts on is drawn in f64 and rounded to `R` (once per episode: the cost does not matter, and
+/// both precisions start on the same road).
+fn reset_lane<R: Real>(t: &mut Tile<R>, l: usize, k: &Kernel<R>, c: &Course, pos: usize) {
     let (mut qf, mut qr) = (0.0, 0.0);
     if k.random {
         let hist: Vec<f64> = if k.delayed && k.profile {
             // the rear wheel where the course puts it at the start
-            let hist = rng_start(&k.road, k.hist_len, &mut t.rng[l]);
+            let hist = rng_start(&k.road64, k.hist_len, &mut t.rng[l]);
             let (lag, frac) = c.lag[0];
             let n = hist.len();
             (qf, qr) = (hist[n - 1], (1.0 - frac) * hist[n - 1 - lag] + frac * hist[n - 2 - lag]);
             hist
         } else {
             let mode = if k.delayed { RearRoad::Delayed } else { RearRoad::Independent };
-            let (f, r, hist) = start(&k.road, mode, k.delay, k.lead, &mut t.rng[l]);
+            let (f, r, hist) = start(&k.road64, mode, k.delay, k.lead, &mut t.rng[l]);
             (qf, qr) = (f, r);
             hist.into()
         };
         // the horizon (newest sample) goes to slot `pos`
         for (age, v) in hist.iter().rev().enumerate() {
-            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
+            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = R::of(*v);
         }
     }
     if k.det {
         qf += c.det_f[0];
         qr += c.det_r[0];
     }
+    let (qf, qr) = (R::of(qf), R::of(qr));
     t.qf[l] = qf;
     t.qr[l] = qr;
     let x = static_equilibrium(qf, qr, &k.plant);
@@ -776,30 +914,30 @@ fn reset_lane(t: &mut Tile, l: usize, k: &Kernel, c: &Course, pos: usize) {
         t.x[i][l] = x[i];
     }
     for i in 0..8 {
-        t.wk[i][l] = 0.0;
+        t.wk[i][l] = R::zero();
     }
-    t.acc_b[l] = 0.0;
-    t.acc_th[l] = 0.0;
-    t.acc_p[l] = 0.0;
-    t.steps[l] = 0.0;
+    t.acc_b[l] = R::zero();
+    t.acc_th[l] = R::zero();
+    t.acc_p[l] = R::zero();
+    t.steps[l] = 0;
     t.pending[l] = false;
-    t.mtvv_run[l] = 0.0;
+    t.mtvv_run[l] = R::zero();
 }
 
 /// The 9 `sensors` channels of lane `l`, SI.
 #[inline(always)]
-fn sensors(t: &Tile, l: usize, p: &Plant) -> [f64; 9] {
-    let x: [f64; 10] = std::array::from_fn(|i| t.x[i][l]);
+fn sensors<R: Real>(t: &Tile<R>, l: usize, p: &Plant<R>) -> [R; 9] {
+    let x: [R; 10] = std::array::from_fn(|i| t.x[i][l]);
     crate::model::sensor_values(&x, [t.acc_b[l], t.acc_th[l], t.acc_p[l]], p)
 }
 
 /// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road
 /// horizon is in history slot `newest`.
-fn write_obs(
-    t: &Tile,
+fn write_obs<R: Real>(
+    t: &Tile<R>,
     real: usize,
     preset: ObservationPreset,
-    d: &Derived,
+    d: &Derived<R>,
     newest: usize,
     out: &mut [f32],
     block: &mut ObsBlock,
@@ -812,28 +950,28 @@ fn write_obs(
     match preset {
         ObservationPreset::Paper => {
             for (l, o) in out.iter_mut().enumerate() {
-                *o = (t.acc_b[l] * inv[0]) as f32;
+                *o = (t.acc_b[l] * inv[0]).narrow();
             }
         }
         ObservationPreset::Sensors => {
-            let inv: &[f64; 9] = inv.try_into().expect("9 sensor channels");
+            let inv: &[R; 9] = inv.try_into().expect("9 sensor channels");
             let block: &mut [[f32; LANES]; 9] = (&mut block[..9]).try_into().unwrap();
             for l in 0..real {
                 let v = sensors(t, l, p);
                 for i in 0..9 {
-                    block[i][l] = (v[i] * inv[i]) as f32;
+                    block[i][l] = (v[i] * inv[i]).narrow();
                 }
             }
             transpose_rows(block, real, out);
         }
         ObservationPreset::Full => {
-            let inv: &[f64; 12] = inv.try_into().expect("12 state channels");
+            let inv: &[R; 12] = inv.try_into().expect("12 state channels");
             for l in 0..real {
                 for i in 0..10 {
-                    block[i][l] = (x[i][l] * inv[i]) as f32;
+                    block[i][l] = (x[i][l] * inv[i]).narrow();
                 }
-                block[10][l] = (t.qf[l] * inv[10]) as f32;
-                block[11][l] = (t.qr[l] * inv[11]) as f32;
+                block[10][l] = (t.qf[l] * inv[10]).narrow();
+                block[11][l] = (t.qr[l] * inv[11]).narrow();
             }
             transpose_rows(block, real, out);
         }
@@ -844,11 +982,11 @@ fn write_obs(
                 if head == 9 {
                     let v = sensors(t, l, p);
                     for i in 0..9 {
-                        row[i] = (v[i] * inv[i]) as f32;
+                        row[i] = (v[i] * inv[i]).narrow();
                     }
                 } else {
                     for i in 0..10 {
-                        row[i] = (x[i][l] * inv[i]) as f32;
+                        row[i] = (x[i][l] * inv[i]).narrow();
                     }
                 }
             }
@@ -863,9 +1001,11 @@ fn write_obs(
                 for ((tap, dst), s) in taps.iter().zip(block.iter_mut()).zip(&inv[base..]) {
                     let a = &t.hist[(newest + hl - tap.lag) % hl];
                     let b = &t.hist[(newest + 2 * hl - tap.lag - 1) % hl];
-                    let (wa, wb) = ((1.0 - tap.frac) * s, tap.frac * s);
+                    // the weights in f64, then rounded: in f64 the same operations as before
+                    let s = s.wide();
+                    let (wa, wb) = (R::of((1.0 - tap.frac) * s), R::of(tap.frac * s));
                     for l in 0..LANES {
-                        dst[l] = (wa * a[l] + wb * b[l]) as f32;
+                        dst[l] = (wa * a[l] + wb * b[l]).narrow();
                     }
                 }
                 let n = taps.len();
@@ -959,37 +1099,104 @@ struct ChunkOut<'a> {
     truncated: &'a mut [u8],
 }
 
-impl BatchEnv {
-    fn step_chunk(tiles: &mut [Tile], out: ChunkOut<'_>, d: &Derived, cfg: &Config, od: usize, pos: usize) {
+/// What the batch keeps per precision beyond the arithmetic: this thread's [`Held`] block
+/// (reused by every step: zeroing a fresh one per call cost ~50 ns, a sixth of a one-car step; a
+/// trait because a `thread_local!` cannot be generic) and where the metric sums live. In f64 the
+/// tile's sums are the totals; in f32 they are a block of at most [`FLUSH`] physics steps that
+/// `flush` adds to f64 totals, so that the lane loop runs in f32 alone (f64 sums in it kept LLVM
+/// from vectorising it: 7 M car-steps/s on one thread against 38 M without them).
+trait Lanes: Real {
+    fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T;
+    /// The tile sums in blocks flushed to f64 totals.
+    fn blocked() -> bool;
+    /// Called after every physics step of a tile: adds a full block to the totals.
+    fn flush(t: &mut Tile<Self>);
+    /// Adds the tile's block to its totals now (before reading them).
+    fn flush_now(t: &mut Tile<Self>);
+    /// The tile's sums over each lane's episode so far, in f64 (after [`Self::flush_now`]).
+    fn totals(t: &Tile<Self>) -> &Sums<f64>;
+}
+
+/// A thread-local `Held` block of precision `$t`.
+macro_rules! with_held {
+    ($t:ty, $f:expr) => {{
         thread_local! {
-            // this thread's `Held` block, reused by every step (zeroing a fresh one per call cost
-            // ~50 ns, a sixth of a one-car step)
-            static HELD: RefCell<Held> = const {
+            static HELD: RefCell<Held<$t>> = const {
                 RefCell::new(Held {
-                    u_f: Z,
-                    u_r: Z,
-                    cef: Z,
-                    ccf: Z,
-                    cer: Z,
-                    ccr: Z,
-                    ang_f: Z,
-                    ang_r: Z,
-                    live: Z,
+                    u_f: [0.0; LANES],
+                    u_r: [0.0; LANES],
+                    cef: [0.0; LANES],
+                    ccf: [0.0; LANES],
+                    cer: [0.0; LANES],
+                    ccr: [0.0; LANES],
+                    ang_f: [0.0; LANES],
+                    ang_r: [0.0; LANES],
+                    live: [0.0; LANES],
                     obs: [[0.0; LANES]; 12],
                 })
             };
         }
-        HELD.with(|u| Self::step_chunk_with(tiles, out, d, cfg, od, pos, &mut u.borrow_mut()));
+        HELD.with(|u| $f(&mut u.borrow_mut()))
+    }};
+}
+
+impl Lanes for f64 {
+    fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T {
+        with_held!(f64, f)
+    }
+    fn blocked() -> bool {
+        false
+    }
+    #[inline(always)]
+    fn flush(_: &mut Tile<Self>) {}
+    fn flush_now(_: &mut Tile<Self>) {}
+    fn totals(t: &Tile<Self>) -> &Sums<f64> {
+        &t.sums
+    }
+}
+
+impl Lanes for f32 {
+    fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T {
+        with_held!(f32, f)
+    }
+    fn blocked() -> bool {
+        true
+    }
+    #[inline(always)]
+    fn flush(t: &mut Tile<Self>) {
+        t.unflushed += 1;
+        if t.unflushed >= FLUSH {
+            Self::flush_now(t);
+        }
+    }
+    fn flush_now(t: &mut Tile<Self>) {
+        let totals = t.totals.as_mut().expect("an f32 tile has totals");
+        for (tot, part) in totals.arrays_mut().zip(t.sums.arrays_mut()) {
+            for l in 0..LANES {
+                tot[l] += part[l] as f64;
+                part[l] = 0.0;
+            }
+        }
+        t.unflushed = 0;
+    }
+    fn totals(t: &Tile<Self>) -> &Sums<f64> {
+        t.totals.as_deref().expect("an f32 tile has totals")
+    }
+}
+
+impl<R: Lanes> Batch<R> {
+    fn step_chunk(tiles: &mut [Tile<R>], out: ChunkOut<'_>, d: &Derived<R>, cfg: &Config, od: usize, pos: usize) {
+        R::with_held(|u| Self::step_chunk_with(tiles, out, d, cfg, od, pos, u))
     }
 
     fn step_chunk_with(
-        tiles: &mut [Tile],
+        tiles: &mut [Tile<R>],
         out: ChunkOut<'_>,
-        d: &Derived,
+        d: &Derived<R>,
         cfg: &Config,
         od: usize,
         pos: usize,
-        u: &mut Held,
+        u: &mut Held<R>,
     ) {
         let k = &d.kernel;
         let cars = out.rewards.len();
@@ -1000,20 +1207,23 @@ impl BatchEnv {
             // step 305-313 ns against 221-233 ns, criterion `step/default/1`)
             let lanes = real;
             // actions, clipped and zero-padded to the tile
-            let mut af = Z;
-            let mut ar = Z;
+            let mut af = zeros::<R>();
+            let mut ar = zeros::<R>();
+            let one = R::one();
             for (l, a) in out.actions[base * 2..(base + real) * 2].chunks_exact(2).enumerate() {
-                af[l] = (a[0] as f64).clamp(-1.0, 1.0);
-                ar[l] = (a[1] as f64).clamp(-1.0, 1.0);
+                // max then min is `clamp` for the finite actions `step` admits
+                af[l] = R::of_f32(a[0]).max(-one).min(one);
+                ar[l] = R::of_f32(a[1]).max(-one).min(one);
             }
             // branch-free so that it vectorises (the `if` form took 6 instructions per car)
             for l in 0..lanes {
-                u.live[l] = ((l < real) & !t.pending[l]) as u8 as f64;
+                u.live[l] = R::of(((l < real) & !t.pending[l]) as u8 as f64);
             }
             let (pe, pc) = d.passive_c;
             match cfg.control.mode {
                 ControlMode::Active | ControlMode::Passive => {
-                    let fmax = if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 };
+                    let fmax =
+                        R::of(if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 });
                     for l in 0..lanes {
                         u.u_f[l] = af[l] * fmax;
                         u.u_r[l] = ar[l] * fmax;
@@ -1026,20 +1236,21 @@ impl BatchEnv {
                     }
                 }
                 ControlMode::SemiActive => {
+                    // the damper map in f64, its coefficients rounded (in f64 the same operations)
                     for l in 0..lanes {
-                        let (cf, cr) = (d.semi.average(af[l]), d.semi.average(ar[l]));
-                        u.u_f[l] = 0.0;
-                        u.u_r[l] = 0.0;
-                        u.cef[l] = cf * d.semi.ext_ratio;
-                        u.ccf[l] = cf * d.semi.comp_ratio;
-                        u.cer[l] = cr * d.semi.ext_ratio;
-                        u.ccr[l] = cr * d.semi.comp_ratio;
-                        u.ang_f[l] = stepper_angle_deg(cf);
-                        u.ang_r[l] = stepper_angle_deg(cr);
+                        let (cf, cr) = (d.semi.average(af[l].wide()), d.semi.average(ar[l].wide()));
+                        u.u_f[l] = R::zero();
+                        u.u_r[l] = R::zero();
+                        u.cef[l] = R::of(cf * d.semi.ext_ratio);
+                        u.ccf[l] = R::of(cf * d.semi.comp_ratio);
+                        u.cer[l] = R::of(cr * d.semi.ext_ratio);
+                        u.ccr[l] = R::of(cr * d.semi.comp_ratio);
+                        u.ang_f[l] = R::of(stepper_angle_deg(cf));
+                        u.ang_r[l] = R::of(stepper_angle_deg(cr));
                     }
                 }
             }
-            let mut cost = Z;
+            let mut cost = zeros::<R>();
             advance_tile(t, u, k, &d.course, pos, lanes, &mut cost);
             let end_pos = (pos + k.substeps) % k.hist_len;
             // flags, branch-free over the tile: a non-finite state or a displacement beyond the
@@ -1049,13 +1260,14 @@ impl BatchEnv {
             let mut term = [false; LANES];
             let mut trunc = [false; LANES];
             let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
+            let limit = R::of(DIVERGENCE_LIMIT);
             for l in 0..lanes {
                 let x = &t.x;
                 let rest = wb * t.qf[l] + wa * t.qr[l];
-                let within = ((x[0][l] - rest).abs() <= DIVERGENCE_LIMIT)
-                    & ((x[1][l] - rest).abs() <= DIVERGENCE_LIMIT)
-                    & ((x[3][l] - t.qf[l]).abs() <= DIVERGENCE_LIMIT)
-                    & ((x[4][l] - t.qr[l]).abs() <= DIVERGENCE_LIMIT);
+                let within = ((x[0][l] - rest).abs() <= limit)
+                    & ((x[1][l] - rest).abs() <= limit)
+                    & ((x[3][l] - t.qf[l]).abs() <= limit)
+                    & ((x[4][l] - t.qr[l]).abs() <= limit);
                 let finite = x[2][l].is_finite()
                     & x[5][l].is_finite()
                     & x[6][l].is_finite()
@@ -1070,7 +1282,7 @@ impl BatchEnv {
             let truncated = &mut out.truncated[base..base + real];
             for l in 0..real {
                 let live = !t.pending[l];
-                rewards[l] = if live { (-cost[l]) as f32 } else { 0.0 };
+                rewards[l] = if live { (-cost[l]).narrow() } else { 0.0 };
                 terminated[l] = (live & term[l]) as u8;
                 truncated[l] = (live & trunc[l]) as u8;
             }
@@ -1091,7 +1303,7 @@ impl BatchEnv {
                     if term[l] {
                         // a diverged car pays for the rest of its episode: the control periods
                         // left after this one, plus this one (here, off the vectorised path)
-                        let left = ((k.episode_phys - t.steps[l]) / k.substeps as f64).round() + 1.0;
+                        let left = (k.episode_phys.saturating_sub(t.steps[l]) as f64 / k.substeps as f64).round() + 1.0;
                         rewards[l] = (-DIVERGED_COST * left) as f32;
                     }
                 }
@@ -1103,10 +1315,24 @@ impl BatchEnv {
 
 impl VecEnv for BatchEnv {
     fn spec(&self) -> &EnvSpec {
-        &self.spec
+        with_batch!(&self.inner, b => &b.spec)
     }
 
     /// Car `i` drives stream `seed + i`, or `seed + (i mod road.streams)` when that is set.
+    fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
+        with_batch!(&mut self.inner, b => b.reset(seed, obs))
+    }
+
+    fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
+        with_batch!(&mut self.inner, b => b.step(actions, out))
+    }
+
+    fn metrics(&mut self) -> Result<Metrics, EnvError> {
+        with_batch!(&mut self.inner, b => b.metrics())
+    }
+}
+
+impl<R: Lanes> Batch<R> {
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
         match self.config.road.streams {
             0 => self.reset_streams(seed, &|car| car as u64, obs),
@@ -1133,7 +1359,7 @@ impl VecEnv for BatchEnv {
             };
             Self::step_chunk(&mut self.tiles, chunk, d, cfg, od, pos);
         } else {
-            let work: Vec<(&mut [Tile], ChunkOut<'_>)> = self
+            let work: Vec<(&mut [Tile<R>], ChunkOut<'_>)> = self
                 .tiles
                 .chunks_mut(TILES_PER_CHUNK)
                 .zip(actions.chunks(CHUNK_CARS * 2))
@@ -1165,18 +1391,22 @@ impl VecEnv for BatchEnv {
 
     fn metrics(&mut self) -> Result<Metrics, EnvError> {
         let n = self.num_cars();
-        let k = &self.d.kernel;
+        let (static_f, static_r) = self.d.static_loads;
         let names: Vec<String> = METRIC_NAMES.iter().map(|s| s.to_string()).collect();
         let mut values = Vec::with_capacity(n * names.len());
+        for t in &mut self.tiles {
+            R::flush_now(t);
+        }
         for car in 0..n {
             let (t, l) = (&self.tiles[car / LANES], car % LANES);
-            let s = t.samples[l];
+            let sums = R::totals(t);
+            let s = sums.samples[l];
             let inv = if s > 0.0 { 1.0 / s } else { f64::NAN };
             // extremes and doses of no sample are NaN, as every mean is
             let measured = |v: f64| if s > 0.0 { v } else { f64::NAN };
             let rms = |i: usize| {
-                let m = t.sum[i][l] * inv;
-                (t.sumsq[i][l] * inv - m * m).max(0.0).sqrt()
+                let m = sums.sum[i][l] * inv;
+                (sums.sumsq[i][l] * inv - m * m).max(0.0).sqrt()
             };
             let row = [
                 rms(0),
@@ -1186,26 +1416,26 @@ impl VecEnv for BatchEnv {
                 rms(4),
                 rms(5),
                 rms(6),
-                (t.aw_sq[l] * inv).sqrt(),
-                t.liftoff[l] * inv,
-                t.j_sum[l] * inv,
-                t.peak[l],
-                (t.fsq_f[l] * inv).sqrt(),
-                (t.fsq_r[l] * inv).sqrt(),
-                t.sum[3][l] * inv,
-                t.sum[4][l] * inv,
-                t.ang_sum_f[l] * inv,
-                t.ang_sum_r[l] * inv,
-                measured(t.acc_peak[0][l]),
-                measured(t.acc_peak[1][l]),
-                measured(t.acc_peak[2][l]),
-                measured(t.travel_max[0][l]),
-                measured(t.travel_max[1][l]),
-                measured(1.0 - t.tyre_max[0][l] / k.static_f),
-                measured(1.0 - t.tyre_max[1][l] / k.static_r),
-                measured((t.vdv4[l] * k.h).sqrt().sqrt()),
-                measured(t.mtvv_max[l].sqrt()),
-                t.stops[l] * inv,
+                (sums.aw_sq[l] * inv).sqrt(),
+                sums.liftoff[l] * inv,
+                sums.j_sum[l] * inv,
+                t.peak[l].wide(),
+                (sums.fsq_f[l] * inv).sqrt(),
+                (sums.fsq_r[l] * inv).sqrt(),
+                sums.sum[3][l] * inv,
+                sums.sum[4][l] * inv,
+                sums.ang_sum_f[l] * inv,
+                sums.ang_sum_r[l] * inv,
+                measured(t.acc_peak[0][l].wide()),
+                measured(t.acc_peak[1][l].wide()),
+                measured(t.acc_peak[2][l].wide()),
+                measured(t.travel_max[0][l].wide()),
+                measured(t.travel_max[1][l].wide()),
+                measured(1.0 - t.tyre_max[0][l].wide() / static_f),
+                measured(1.0 - t.tyre_max[1][l].wide() / static_r),
+                measured((sums.vdv4[l] * self.config.sim.dt).sqrt().sqrt()),
+                measured(t.mtvv_max[l].wide().sqrt()),
+                sums.stops[l] * inv,
                 s,
             ];
             values.extend_from_slice(&row);

@@ -19,6 +19,7 @@ pub mod metrics;
 pub mod model;
 pub mod params;
 pub mod preview;
+pub mod real;
 pub mod rng;
 pub mod road;
 pub mod server;

@@ -2,6 +2,7 @@
 //! and its comfort band, tyre lift-off; plus Welch's PSD estimate for spectra and tests.
 
 use rustfft::{num_complex::Complex, FftPlanner};
+use crate::real::Real;
 
 /// Names of the per-car metrics reported by the batched env, in column order.
 pub const METRIC_NAMES: [&str; 28] = [
@@ -79,10 +80,12 @@ pub fn wk_magnitude(f: f64) -> f64 {
 /// The Wk weighting discretised for sample interval `dt`: four biquads (bilinear transform,
 /// each section pre-warped at its own corner). Sections above 0.45 × Nyquist (the 100 Hz band
 /// limit at coarse steps) are dropped: they are flat where the signal has content.
+///
+/// The coefficients are computed in f64 and rounded to the kernel's precision `R` ([`Self::to`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct WkFilter {
+pub struct WkFilter<R = f64> {
     /// Per section `[b0, b1, b2, a1, a2]` of `H(z) = (b0 + b1 z⁻¹ + b2 z⁻²)/(1 + a1 z⁻¹ + a2 z⁻²)`.
-    pub coeffs: [[f64; 5]; 4],
+    pub coeffs: [[R; 5]; 4],
 }
 
 impl WkFilter {
@@ -111,19 +114,9 @@ impl WkFilter {
         Self { coeffs }
     }
 
-    /// One sample through the cascade; `state` holds two values per section (transposed direct
-    /// form II).
-    #[inline(always)]
-    pub fn filter(&self, x: f64, state: &mut [f64; 8]) -> f64 {
-        let mut v = x;
-        for k in 0..4 {
-            let [b0, b1, b2, a1, a2] = self.coeffs[k];
-            let y = b0.mul_add(v, state[2 * k]);
-            state[2 * k] = b1.mul_add(v, (-a1).mul_add(y, state[2 * k + 1]));
-            state[2 * k + 1] = b2.mul_add(v, -a2 * y);
-            v = y;
-        }
-        v
+    /// The coefficients rounded to precision `R`.
+    pub fn to<R: Real>(&self) -> WkFilter<R> {
+        WkFilter { coeffs: self.coeffs.map(|c| c.map(R::of)) }
     }
 
     /// |H(e^{j 2π f dt})| of the discrete cascade.
@@ -134,6 +127,23 @@ impl WkFilter {
             .map(|c| (c[0] + c[1] * z1 + c[2] * z1 * z1) / (1.0 + c[3] * z1 + c[4] * z1 * z1))
             .product::<Complex<f64>>()
             .norm()
+    }
+}
+
+impl<R: Real> WkFilter<R> {
+    /// One sample through the cascade; `state` holds two values per section (transposed direct
+    /// form II).
+    #[inline(always)]
+    pub fn filter(&self, x: R, state: &mut [R; 8]) -> R {
+        let mut v = x;
+        for k in 0..4 {
+            let [b0, b1, b2, a1, a2] = self.coeffs[k];
+            let y = b0.mul_add(v, state[2 * k]);
+            state[2 * k] = b1.mul_add(v, (-a1).mul_add(y, state[2 * k + 1]));
+            state[2 * k + 1] = b2.mul_add(v, -a2 * y);
+            v = y;
+        }
+        v
     }
 }
 

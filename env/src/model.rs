@@ -4,6 +4,7 @@
 //! `q_f, q_r` is an input. Displacements are from static equilibrium, up positive, θ nose-up.
 
 use crate::params::{Config, TyreContact, VehicleParams};
+use crate::real::Real;
 
 /// Index of each mechanical state.
 pub mod ix {
@@ -33,46 +34,47 @@ pub mod ix {
 pub const STATE_NAMES: [&str; 12] =
     ["z_p", "z_b", "theta", "z_uf", "z_ur", "zdot_p", "zdot_b", "thetadot", "zdot_uf", "zdot_ur", "q_f", "q_r"];
 
-/// Precomputed coefficients of the plant (inverse masses etc.), copied into the hot loop.
+/// Precomputed coefficients of the plant (inverse masses etc.), copied into the hot loop; in
+/// precision `R` (f64 by default, [`Plant::to`] rounds them for an f32 kernel).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Plant {
+pub struct Plant<R = f64> {
     /// CG to front axle a, m.
-    pub a: f64,
+    pub a: R,
     /// CG to rear axle b, m.
-    pub b: f64,
+    pub b: R,
     /// Seat ahead of CG e, m.
-    pub e: f64,
+    pub e: R,
     /// Seat stiffness, N/m.
-    pub kp: f64,
+    pub kp: R,
     /// Seat damping, N s/m.
-    pub cp: f64,
+    pub cp: R,
     /// Front spring, N/m.
-    pub kf: f64,
+    pub kf: R,
     /// Rear spring, N/m.
-    pub kr: f64,
+    pub kr: R,
     /// Front tyre, N/m.
-    pub ktf: f64,
+    pub ktf: R,
     /// Rear tyre, N/m.
-    pub ktr: f64,
+    pub ktr: R,
     /// 1/m_p
-    pub inv_mp: f64,
+    pub inv_mp: R,
     /// 1/m_b
-    pub inv_mb: f64,
+    pub inv_mb: R,
     /// 1/I
-    pub inv_i: f64,
+    pub inv_i: R,
     /// 1/m_uf
-    pub inv_muf: f64,
+    pub inv_muf: R,
     /// 1/m_ur
-    pub inv_mur: f64,
+    pub inv_mur: R,
     /// Largest dynamic tyre force the front tyre transmits, N: its static load with the
     /// unilateral tyre (the wheel is airborne beyond it), +∞ with the linear tyre (MODEL.md §10).
-    pub tyre_cap_f: f64,
+    pub tyre_cap_f: R,
     /// The same for the rear tyre, N.
-    pub tyre_cap_r: f64,
+    pub tyre_cap_r: R,
     /// Travel at which the bump and rebound stops engage, m.
-    pub travel_limit: f64,
+    pub travel_limit: R,
     /// Bump-stop stiffness, N/m (0: none).
-    pub k_bs: f64,
+    pub k_bs: R,
 }
 
 impl Plant {
@@ -116,52 +118,77 @@ impl Plant {
     pub fn from_config(c: &Config) -> Self {
         Self::new(&c.vehicle)
     }
+
+    /// Every coefficient rounded to precision `R`.
+    pub fn to<R: Real>(&self) -> Plant<R> {
+        let r = R::of;
+        Plant {
+            a: r(self.a),
+            b: r(self.b),
+            e: r(self.e),
+            kp: r(self.kp),
+            cp: r(self.cp),
+            kf: r(self.kf),
+            kr: r(self.kr),
+            ktf: r(self.ktf),
+            ktr: r(self.ktr),
+            inv_mp: r(self.inv_mp),
+            inv_mb: r(self.inv_mb),
+            inv_i: r(self.inv_i),
+            inv_muf: r(self.inv_muf),
+            inv_mur: r(self.inv_mur),
+            tyre_cap_f: r(self.tyre_cap_f),
+            tyre_cap_r: r(self.tyre_cap_r),
+            travel_limit: r(self.travel_limit),
+            k_bs: r(self.k_bs),
+        }
+    }
 }
 
 /// Strut inputs held over a step: control forces and damper coefficients per axle.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct StrutInput {
+pub struct StrutInput<R = f64> {
     /// Front control force u_f, N (positive pushes body up, wheel down).
-    pub u_f: f64,
+    pub u_f: R,
     /// Rear control force u_r, N.
-    pub u_r: f64,
+    pub u_r: R,
     /// Front damper coefficient in extension (V > 0), N s/m.
-    pub c_ext_f: f64,
+    pub c_ext_f: R,
     /// Front damper coefficient in compression (V < 0), N s/m.
-    pub c_comp_f: f64,
+    pub c_comp_f: R,
     /// Rear damper coefficient in extension, N s/m.
-    pub c_ext_r: f64,
+    pub c_ext_r: R,
     /// Rear damper coefficient in compression, N s/m.
-    pub c_comp_r: f64,
+    pub c_comp_r: R,
     /// Pitch moment of the longitudinal acceleration, `m_b h a_x`, N·m (MODEL.md §10; 0 at
     /// constant speed).
-    pub moment: f64,
+    pub moment: R,
 }
 
 /// Forces of one evaluation (for metrics and tests).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Forces {
+pub struct Forces<R = f64> {
     /// Seat force f_s, N.
-    pub f_s: f64,
+    pub f_s: R,
     /// Front strut force f_f (spring + damper − u), N.
-    pub f_f: f64,
+    pub f_f: R,
     /// Rear strut force f_r, N.
-    pub f_r: f64,
+    pub f_r: R,
     /// Front damper force, N.
-    pub damp_f: f64,
+    pub damp_f: R,
     /// Rear damper force, N.
-    pub damp_r: f64,
+    pub damp_r: R,
     /// Front dynamic tyre force k_tf (z_uf − q_f), N (at most the static load with the
     /// unilateral tyre).
-    pub f_tf: f64,
+    pub f_tf: R,
     /// Rear dynamic tyre force, N.
-    pub f_tr: f64,
+    pub f_tr: R,
 }
 
 /// `max(a, b)` as one vector instruction: `a` where `a > b`, else `b` (NaN gives `b`). Rust's
 /// `f64::max` must return the non-NaN operand, which costs a compare and a blend more per use.
 #[inline(always)]
-pub fn fast_max(a: f64, b: f64) -> f64 {
+pub fn fast_max<R: Real>(a: R, b: R) -> R {
     if a > b {
         a
     } else {
@@ -171,7 +198,7 @@ pub fn fast_max(a: f64, b: f64) -> f64 {
 
 /// `min(a, b)` as one vector instruction: `a` where `a < b`, else `b`.
 #[inline(always)]
-pub fn fast_min(a: f64, b: f64) -> f64 {
+pub fn fast_min<R: Real>(a: R, b: R) -> R {
     if a < b {
         a
     } else {
@@ -181,14 +208,14 @@ pub fn fast_min(a: f64, b: f64) -> f64 {
 
 /// How far the travel `d` is beyond the stops at `±lim`: `d − lim` above, `d + lim` below, else 0.
 #[inline(always)]
-pub fn beyond_stops(d: f64, lim: f64) -> f64 {
+pub fn beyond_stops<R: Real>(d: R, lim: R) -> R {
     d - fast_min(fast_max(d, -lim), lim)
 }
 
 /// The coefficient of Eq. 1 at strut velocity `v`: `c_ext` in extension (V > 0), `c_comp` otherwise.
 #[inline(always)]
-pub fn damper_coefficient(v: f64, c_ext: f64, c_comp: f64) -> f64 {
-    if v > 0.0 {
+pub fn damper_coefficient<R: Real>(v: R, c_ext: R, c_comp: R) -> R {
+    if v > R::zero() {
         c_ext
     } else {
         c_comp
@@ -197,7 +224,7 @@ pub fn damper_coefficient(v: f64, c_ext: f64, c_comp: f64) -> f64 {
 
 /// Piecewise-linear damper force of Eq. 1: `c_ext·V` for V > 0, `c_comp·V` otherwise.
 #[inline(always)]
-pub fn damper_force(v: f64, c_ext: f64, c_comp: f64) -> f64 {
+pub fn damper_force<R: Real>(v: R, c_ext: R, c_comp: R) -> R {
     damper_coefficient(v, c_ext, c_comp) * v
 }
 
@@ -210,7 +237,7 @@ pub fn damper_force(v: f64, c_ext: f64, c_comp: f64) -> f64 {
 /// rounding instead of two. With the linear tyre (`tyre_cap = +∞`), no stops (`k_bs = 0`) and no
 /// moment the added terms are exact zeros, so the result is §2's to the bit.
 #[inline(always)]
-pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plant) -> ([f64; 10], Forces) {
+pub fn derivatives<R: Real>(x: &[R; 10], q_f: R, q_r: R, inp: &StrutInput<R>, p: &Plant<R>) -> ([R; 10], Forces<R>) {
     let [zp, zb, th, zuf, zur, vp, vb, w, vuf, vur] = *x;
     let f_s = p.kp.mul_add(zp - p.e.mul_add(th, zb), p.cp * (vp - p.e.mul_add(w, vb)));
     let d_f = p.a.mul_add(th, zb) - zuf;
@@ -238,7 +265,7 @@ pub fn derivatives(x: &[f64; 10], q_f: f64, q_r: f64, inp: &StrutInput, p: &Plan
 /// travel rate, front and rear body-corner velocity. The batched kernel and the one-car plant
 /// ([`crate::car::OneCar`]) both call it, so they round alike.
 #[inline(always)]
-pub fn sensor_values(x: &[f64; 10], acc: [f64; 3], p: &Plant) -> [f64; 9] {
+pub fn sensor_values<R: Real>(x: &[R; 10], acc: [R; 3], p: &Plant<R>) -> [R; 9] {
     [
         acc[0],
         acc[1],
@@ -253,14 +280,15 @@ pub fn sensor_values(x: &[f64; 10], acc: [f64; 3], p: &Plant) -> [f64; 9] {
 }
 
 /// One RK4 step of length `h` with the road moving linearly from `q0` to `q1` over the step.
-pub fn rk4_step(x: &mut [f64; 10], q0: (f64, f64), q1: (f64, f64), h: f64, inp: &StrutInput, p: &Plant) {
-    let qm = (0.5 * (q0.0 + q1.0), 0.5 * (q0.1 + q1.1));
-    let add = |x: &[f64; 10], k: &[f64; 10], s: f64| -> [f64; 10] { std::array::from_fn(|i| s.mul_add(k[i], x[i])) };
+pub fn rk4_step<R: Real>(x: &mut [R; 10], q0: (R, R), q1: (R, R), h: R, inp: &StrutInput<R>, p: &Plant<R>) {
+    let half = R::of(0.5);
+    let qm = (half * (q0.0 + q1.0), half * (q0.1 + q1.1));
+    let add = |x: &[R; 10], k: &[R; 10], s: R| -> [R; 10] { std::array::from_fn(|i| s.mul_add(k[i], x[i])) };
     let (k1, _) = derivatives(x, q0.0, q0.1, inp, p);
-    let (k2, _) = derivatives(&add(x, &k1, 0.5 * h), qm.0, qm.1, inp, p);
-    let (k3, _) = derivatives(&add(x, &k2, 0.5 * h), qm.0, qm.1, inp, p);
+    let (k2, _) = derivatives(&add(x, &k1, half * h), qm.0, qm.1, inp, p);
+    let (k3, _) = derivatives(&add(x, &k2, half * h), qm.0, qm.1, inp, p);
     let (k4, _) = derivatives(&add(x, &k3, h), q1.0, q1.1, inp, p);
-    let h6 = h / 6.0;
+    let h6 = h / R::of(6.0);
     for i in 0..10 {
         x[i] = rk4_combine(x[i], k1[i], k2[i], k3[i], k4[i], h6);
     }
@@ -269,19 +297,21 @@ pub fn rk4_step(x: &mut [f64; 10], q0: (f64, f64), q1: (f64, f64), h: f64, inp: 
 /// RK4's last stage for one state, `x + h6 (k1 + 2 k2 + 2 k3 + k4)` with `h6 = h/6`: the operations
 /// [`rk4_step`] and the batched kernel share, so that both round alike.
 #[inline(always)]
-pub fn rk4_combine(x: f64, k1: f64, k2: f64, k3: f64, k4: f64, h6: f64) -> f64 {
-    h6.mul_add(2.0f64.mul_add(k3, 2.0f64.mul_add(k2, k1)) + k4, x)
+pub fn rk4_combine<R: Real>(x: R, k1: R, k2: R, k3: R, k4: R, h6: R) -> R {
+    let two = R::of(2.0);
+    h6.mul_add(two.mul_add(k3, two.mul_add(k2, k1)) + k4, x)
 }
 
 /// Static equilibrium on the road `(q_f, q_r)`: the solution of `K x = F_q q` for the five
 /// displacements, in closed form. With no damper force at rest, the seat, struts and tyres carry
 /// no dynamic force, so each tyre sits on its road, the struts are undeflected and the seat rides
 /// the body: `z_u = q`, `z_b + aθ = q_f`, `z_b − bθ = q_r`, `z_p = z_b + eθ`.
-pub fn static_equilibrium(q_f: f64, q_r: f64, p: &Plant) -> [f64; 10] {
+pub fn static_equilibrium<R: Real>(q_f: R, q_r: R, p: &Plant<R>) -> [R; 10] {
     let l = p.a + p.b;
     let th = (q_f - q_r) / l;
     let zb = (p.b * q_f + p.a * q_r) / l;
-    [zb + p.e * th, zb, th, q_f, q_r, 0.0, 0.0, 0.0, 0.0, 0.0]
+    let z = R::zero();
+    [zb + p.e * th, zb, th, q_f, q_r, z, z, z, z, z]
 }
 
 /// Total mechanical energy (kinetic + spring + tyre potential) about equilibrium with no road, J.

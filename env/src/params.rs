@@ -525,12 +525,27 @@ pub struct SimParams {
     pub duration: f64,
     /// Time at the start of each episode excluded from the metrics, s.
     pub warmup: f64,
+    /// The float type the batched env computes the physics in: `"f64"` (reference runs) or
+    /// `"f32"` (about twice the throughput; the sums behind every metric stay f64).
+    pub precision: Precision,
 }
 
 impl Default for SimParams {
     fn default() -> Self {
-        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0 }
+        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0, precision: Precision::F64 }
     }
+}
+
+/// The batched env's float type (`sim.precision`): the state, RK4, the road and the Wk filter in
+/// f64 or f32; metric sums in f64 either way ([`crate::real`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Double precision.
+    #[default]
+    F64,
+    /// Single precision.
+    F32,
 }
 
 impl SimParams {
@@ -969,6 +984,19 @@ impl Config {
             false,
             &format!("between 0 and sim.duration ({} s)", s.duration),
         )?;
+        // the batched kernel counts an episode's physics steps (and one control period past its
+        // end) in 32 bits, as wide as its f32 lanes
+        if (s.episode_steps() + 1) * s.substeps as u64 > u32::MAX as u64 {
+            return Err(ConfigError::OutOfRange {
+                key: "sim.duration".into(),
+                value: s.duration.to_string(),
+                allowed: format!(
+                    "at most {} physics steps per episode (sim.duration / sim.dt, with sim.dt = {} s)",
+                    u32::MAX as u64 - s.substeps as u64,
+                    s.dt
+                ),
+            });
+        }
         if s.warmup_steps() >= (s.duration / s.dt).round() as u64 {
             return Err(ConfigError::OutOfRange {
                 key: "sim.warmup".into(),

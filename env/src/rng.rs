@@ -5,6 +5,8 @@
 //! Each car owns one `u64` state; `seed + car_index` selects the stream, so a car's road does not
 //! depend on how many cars run beside it or on the thread that steps it.
 
+use crate::real::Real;
+
 /// SplitMix64's increment (the golden ratio in 64-bit fixed point).
 pub const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
 
@@ -56,7 +58,7 @@ pub fn rewind_pairs(state: &mut u64, pairs: u64) {
 
 /// `c[0] + x (c[1] + x (c[2] + ...))` with fused multiply-adds.
 #[inline(always)]
-fn horner<const K: usize>(x: f64, c: &[f64; K]) -> f64 {
+fn horner<R: Real, const K: usize>(x: R, c: &[R; K]) -> R {
     let mut p = c[K - 1];
     for i in (0..K - 1).rev() {
         p = p.mul_add(x, c[i]);
@@ -127,14 +129,73 @@ pub fn sincos_turns(t: f64) -> (f64, f64) {
     (sin, cos)
 }
 
+/// Advances a stream and returns a uniform in the open interval (0, 1) with 23 random bits, the
+/// draw of [`next_uniform`] to within 2⁻²⁴: `(k + ½)/2²³` for the top 23 bits `k`, which float32
+/// holds exactly (24 bits and a half-step offset would need 25 and round the top draw to 1).
+#[inline(always)]
+pub fn next_uniform_f32(state: &mut u64) -> f32 {
+    *state = state.wrapping_add(GAMMA);
+    // 23 bits fit an i32, whose conversion to f32 vectorises (and is exact below 2^24)
+    let bits = (mix64(*state) >> 41) as i32;
+    (bits as f32 + 0.5) * (1.0 / 8_388_608.0)
+}
+
+/// [`ln`] in float32 for finite x > 0 (normal numbers), |relative error| < 3e-7, branch-free.
+#[inline(always)]
+pub fn ln_f32(x: f32) -> f32 {
+    const LN2: f32 = std::f32::consts::LN_2;
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let big = m > std::f32::consts::SQRT_2;
+    let m = if big { 0.5 * m } else { m };
+    let e = if big { e + 1 } else { e } as f32;
+    // ln(m) = 2 atanh(s), |s| ≤ 0.1716: the series to s⁹ leaves < 3e-9, below float32's ulp
+    let s = (m - 1.0) / (m + 1.0);
+    let p = horner(s * s, &[1.0, 1.0 / 3.0, 1.0 / 5.0, 1.0 / 7.0, 1.0 / 9.0]);
+    e.mul_add(LN2, 2.0 * s * p)
+}
+
+/// [`sincos_turns`] in float32, |error| < 3e-7.
+#[inline(always)]
+pub fn sincos_turns_f32(t: f32) -> (f32, f32) {
+    // t − k/4 is exact (Sterbenz), so the reduction adds no error
+    let k = (4.0 * t + 0.5).floor();
+    let x = (t - 0.25 * k) * std::f32::consts::TAU;
+    let x2 = x * x;
+    // Taylor series to x⁹ / x¹⁰: the first omitted terms are below 2e-9 at π/4
+    let s = x * horner(x2, &[1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362_880.0]);
+    let c = horner(x2, &[1.0, -0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40_320.0, -1.0 / 3_628_800.0]);
+    let q = k - 4.0 * (0.25 * k).floor();
+    if q == 0.0 {
+        (s, c)
+    } else if q == 1.0 {
+        (c, -s)
+    } else if q == 2.0 {
+        (-s, -c)
+    } else {
+        (-c, s)
+    }
+}
+
 /// Two independent standard normals from one stream (Box–Muller: exactly Gaussian, not an
 /// approximation by sums of uniforms).
 #[inline(always)]
 pub fn normal_pair(state: &mut u64) -> (f64, f64) {
-    let u1 = next_uniform(state);
-    let u2 = next_uniform(state);
-    let r = (-2.0 * ln(u1)).sqrt();
-    let (s, c) = sincos_turns(u2);
+    normal_pair_of(state)
+}
+
+/// [`normal_pair`] in precision `R`: two uniforms of the stream either way, so a stream stays in
+/// step across precisions. The uniforms of the two precisions differ by at most δ = 2⁻²⁴, so the
+/// radii `√(−2 ln u₁)` differ by at most δ / (u₁ √(−2 ln u₁)) and the angles by 2πδ: below 5·10⁻⁶
+/// for 2⁻⁸ ≤ u₁ ≤ 1 − 2⁻¹⁰ (99.5 % of draws), at most 2·10⁻⁴ at either end (u₁ → 1, where the radius
+/// is near 0, and u₁ → 0, the tail: f32 radii end at 5.8, u₁ ≥ 2⁻²⁴).
+#[inline(always)]
+pub fn normal_pair_of<R: Real>(state: &mut u64) -> (R, R) {
+    let u1 = R::uniform(state);
+    let u2 = R::uniform(state);
+    let r = (R::of(-2.0) * u1.ln_fast()).sqrt();
+    let (s, c) = u2.sincos_turns();
     (r * c, r * s)
 }
 
@@ -143,19 +204,19 @@ pub fn normal_pair(state: &mut u64) -> (f64, f64) {
 /// that the core overlaps many streams' long dependent chains (the `ln` and `sin`/`cos` Horner
 /// polynomials) instead of the one or two of a single stream.
 #[inline(always)]
-pub fn normal_pairs<const N: usize>(states: &mut [u64; N], n: usize, a: &mut [f64; N], b: &mut [f64; N]) {
+pub fn normal_pairs<R: Real, const N: usize>(states: &mut [u64; N], n: usize, a: &mut [R; N], b: &mut [R; N]) {
     let n = n.min(N);
-    let mut u2 = [0.0; N];
-    let mut r = [0.0; N];
+    let mut u2 = [R::zero(); N];
+    let mut r = [R::zero(); N];
     for l in 0..n {
-        r[l] = next_uniform(&mut states[l]);
-        u2[l] = next_uniform(&mut states[l]);
+        r[l] = R::uniform(&mut states[l]);
+        u2[l] = R::uniform(&mut states[l]);
     }
     for v in r[..n].iter_mut() {
-        *v = (-2.0 * ln(*v)).sqrt();
+        *v = (R::of(-2.0) * v.ln_fast()).sqrt();
     }
     for l in 0..n {
-        let (s, c) = sincos_turns(u2[l]);
+        let (s, c) = u2[l].sincos_turns();
         a[l] = r[l] * c;
         b[l] = r[l] * s;
     }
@@ -170,7 +231,7 @@ mod tests {
         let mut one: [u64; 64] = std::array::from_fn(|i| stream_state(5, i as u64));
         let mut many = one;
         for n in [64, 40, 8, 0] {
-            let (mut a, mut b) = ([9.0; 64], [9.0; 64]);
+            let (mut a, mut b) = ([9.0f64; 64], [9.0f64; 64]);
             normal_pairs(&mut many, n, &mut a, &mut b);
             for l in 0..64 {
                 if l < n {
@@ -181,6 +242,53 @@ mod tests {
                 }
             }
             assert_eq!(one, many, "the streams advanced alike");
+        }
+    }
+
+    #[test]
+    fn float32_draws_are_the_float64_draws_to_float32_resolution() {
+        // the batched f32 pairs equal the single ones bit for bit, like the f64 ones
+        let mut one: [u64; 64] = std::array::from_fn(|i| stream_state(8, i as u64));
+        let mut many = one;
+        let (mut a, mut b) = ([0f32; 64], [0f32; 64]);
+        normal_pairs(&mut many, 64, &mut a, &mut b);
+        for l in 0..64 {
+            let (x, y) = normal_pair_of::<f32>(&mut one[l]);
+            assert_eq!((a[l].to_bits(), b[l].to_bits()), (x.to_bits(), y.to_bits()), "lane {l}");
+        }
+        // the same stream in both precisions: the uniforms differ by at most 2^-24, the normals
+        // within the bound `normal_pair_of` states, plus a few float32 roundings (1e-6 covers
+        // ln's, sincos' and the products' at |ξ| < 6)
+        let (mut s64, mut s32) = (stream_state(9, 1), stream_state(9, 1));
+        let d = 2f64.powi(-24);
+        for _ in 0..200_000 {
+            let u = next_uniform(&mut s64.clone());
+            let v = next_uniform_f32(&mut s32.clone());
+            assert!((u - v as f64).abs() <= d, "{u} {v}");
+            let (x, y) = normal_pair(&mut s64);
+            let (p, q) = normal_pair_of::<f32>(&mut s32);
+            let r = (x * x + y * y).sqrt();
+            let bound = d / (u * r.max(1e-300)) + std::f64::consts::TAU * d * r + 1e-6;
+            assert!((x - p as f64).abs() <= bound && (y - q as f64).abs() <= bound, "u1 {u}: {x} {y} vs {p} {q}");
+        }
+        assert_eq!(s64, s32, "both precisions consume the stream alike");
+    }
+
+    #[test]
+    fn float32_ln_and_sincos_match_std() {
+        let mut st = stream_state(1, 3);
+        for _ in 0..100_000 {
+            let u = next_uniform_f32(&mut st);
+            assert!(u > 0.0 && u < 1.0);
+            let (a, b) = (ln_f32(u) as f64, (u as f64).ln());
+            // 3e-7 relative: a few float32 roundings of the reduction and the series
+            assert!((a - b).abs() <= 3e-7 * b.abs().max(1e-3), "ln({u}) = {a} vs {b}");
+        }
+        for i in 0..=100_000 {
+            let t = i as f32 / 100_000.0;
+            let (s, c) = sincos_turns_f32(t);
+            let th = std::f64::consts::TAU * t as f64;
+            assert!((s as f64 - th.sin()).abs() < 3e-7 && (c as f64 - th.cos()).abs() < 3e-7, "t = {t}");
         }
     }
 

@@ -15,17 +15,19 @@ pub mod speed;
 pub use course::{Course, Surface, Track};
 
 use crate::params::{RearRoad, RoadParams};
+use crate::real::Real;
 use crate::rng;
 
-/// Coefficients of the exact discretisation for one step.
+/// Coefficients of the exact discretisation for one step, computed in f64 and rounded to the
+/// kernel's precision `R` ([`RoadFilter::to`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RoadFilter {
+pub struct RoadFilter<R = f64> {
     /// φ = exp(−2π f0 Δt).
-    pub phi: f64,
+    pub phi: R,
     /// σ √(1 − φ²): the innovation's standard deviation, m.
-    pub innovation: f64,
+    pub innovation: R,
     /// Stationary standard deviation σ, m.
-    pub sigma: f64,
+    pub sigma: R,
 }
 
 impl RoadFilter {
@@ -35,9 +37,16 @@ impl RoadFilter {
         let sigma = r.variance().sqrt();
         Self { phi, innovation: sigma * (1.0 - phi * phi).sqrt(), sigma }
     }
+    /// The coefficients rounded to precision `R`.
+    pub fn to<R: Real>(&self) -> RoadFilter<R> {
+        RoadFilter { phi: R::of(self.phi), innovation: R::of(self.innovation), sigma: R::of(self.sigma) }
+    }
+}
+
+impl<R: Real> RoadFilter<R> {
     /// One step from `q` with the standard normal `xi`.
     #[inline(always)]
-    pub fn next(&self, q: f64, xi: f64) -> f64 {
+    pub fn next(&self, q: R, xi: R) -> R {
         self.phi.mul_add(q, self.innovation * xi)
     }
 }
@@ -59,41 +68,58 @@ pub fn rear_delay_steps(wheelbase: f64, speed: f64, dt: f64) -> (usize, f64) {
 /// (`road.preview`); sample `j` of the front road always comes from the `j`-th normal pair of
 /// the stream, so the road under the wheels is the same for every look-ahead.
 #[derive(Clone, Debug)]
-pub struct Road {
-    filter: RoadFilter,
+pub struct Road<R = f64> {
+    filter: RoadFilter<R>,
     rear: RearRoad,
     state: u64,
-    qf: f64,
-    qr: f64,
+    qf: R,
+    qr: R,
     /// Front-road history for the delayed rear road, newest (the look-ahead horizon) last.
-    hist: std::collections::VecDeque<f64>,
-    delay: (usize, f64),
+    hist: std::collections::VecDeque<R>,
+    delay: (usize, R),
     lead: usize,
 }
 
 impl Road {
     /// A road drawn from its stationary distribution using the stream `seed + index`.
     pub fn new(r: &RoadParams, dt: f64, wheelbase: f64, seed: u64, index: u64) -> Self {
+        Road::in_precision(r, dt, wheelbase, seed, index)
+    }
+}
+
+impl<R: Real> Road<R> {
+    /// [`Road::new`] in precision `R`, as the batched kernel of that precision computes it: the
+    /// starting road drawn in f64 and rounded, every later step in `R`.
+    pub fn in_precision(r: &RoadParams, dt: f64, wheelbase: f64, seed: u64, index: u64) -> Self {
         let filter = RoadFilter::new(r, dt);
         let mut state = rng::stream_state(seed, index);
         let delay = rear_delay_steps(wheelbase, r.speed, dt);
         let lead = if r.rear == RearRoad::Delayed { r.lead_steps(dt) } else { 0 };
         let (qf, qr, hist) = start(&filter, r.rear, delay, lead, &mut state);
-        Self { filter, rear: r.rear, state, qf, qr, hist, delay, lead }
+        Self {
+            filter: filter.to(),
+            rear: r.rear,
+            state,
+            qf: R::of(qf),
+            qr: R::of(qr),
+            hist: hist.into_iter().map(R::of).collect(),
+            delay: (delay.0, R::of(delay.1)),
+            lead,
+        }
     }
     /// Current `(q_f, q_r)`.
-    pub fn current(&self) -> (f64, f64) {
+    pub fn current(&self) -> (R, R) {
         (self.qf, self.qr)
     }
     /// The front road `steps` physics steps ahead of the front wheel (0 ..= the look-ahead);
     /// `None` beyond the horizon or on an independent road.
-    pub fn ahead(&self, steps: usize) -> Option<f64> {
+    pub fn ahead(&self, steps: usize) -> Option<R> {
         (self.rear == RearRoad::Delayed && steps <= self.lead)
             .then(|| self.hist[self.hist.len() - 1 - self.lead + steps])
     }
     /// Advances one step and returns the new `(q_f, q_r)`.
-    pub fn advance(&mut self) -> (f64, f64) {
-        let (n1, n2) = rng::normal_pair(&mut self.state);
+    pub fn advance(&mut self) -> (R, R) {
+        let (n1, n2) = rng::normal_pair_of(&mut self.state);
         match self.rear {
             RearRoad::Independent => {
                 self.qf = self.filter.next(self.qf, n1);
@@ -158,16 +184,16 @@ pub(crate) fn rng_start(f: &RoadFilter, len: usize, state: &mut u64) -> Vec<f64>
 }
 
 /// The front wheel's road: `lead` samples behind the newest.
-fn front_wheel(hist: &std::collections::VecDeque<f64>, lead: usize) -> f64 {
+fn front_wheel<R: Real>(hist: &std::collections::VecDeque<R>, lead: usize) -> R {
     hist[hist.len() - 1 - lead]
 }
 
 /// q_r(t) = q_f(t − L/V), linearly interpolated between the two samples around the delay.
-pub(crate) fn delayed_rear(hist: &std::collections::VecDeque<f64>, delay: (usize, f64), lead: usize) -> f64 {
+pub(crate) fn delayed_rear<R: Real>(hist: &std::collections::VecDeque<R>, delay: (usize, R), lead: usize) -> R {
     let n = hist.len() - lead;
     let a = hist[n - 1 - delay.0];
     let b = hist[n - 2 - delay.0];
-    (1.0 - delay.1) * a + delay.1 * b
+    (R::one() - delay.1) * a + delay.1 * b
 }
 
 #[cfg(test)]

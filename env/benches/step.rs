@@ -134,7 +134,6 @@ fn bench_roads(c: &mut Criterion) {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-
 /// The physics alone, in precision `R`: what the issue calls a physics-only kernel (RK4 of
 /// MODEL.md §2 with §10's tyre and stops, the road's AR(1) step with its two Box–Muller normals per
 /// car, the action held as a force), structure of arrays in 64-car tiles like the env's kernel and

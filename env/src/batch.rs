@@ -307,7 +307,15 @@ struct Kernel<R> {
 /// hence the same bits, at the speed of an `x86-64-v3` build (the software fallback steps ~15×
 /// slower).
 #[inline(never)]
-fn advance_tile<R: Lanes>(t: &mut Tile<R>, u: &Held<R>, k: &Kernel<R>, c: &Course, pos: usize, lanes: usize, cost: &mut L<R>) {
+fn advance_tile<R: Lanes>(
+    t: &mut Tile<R>,
+    u: &Held<R>,
+    k: &Kernel<R>,
+    c: &Course,
+    pos: usize,
+    lanes: usize,
+    cost: &mut L<R>,
+) {
     #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
     if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports both features the function is compiled for.
@@ -557,8 +565,6 @@ struct Derived<R> {
     passive_c: (R, R),
     passive_angle: R,
     inv_scales: Vec<R>,
-    /// the static tyre loads in f64, for the minimum tyre-load ratio
-    static_loads: (f64, f64),
     /// the road channels' positions in the front-road history (preview presets)
     taps: Vec<Tap>,
     /// the road every car drives, tabulated per physics step (MODEL.md §10)
@@ -801,7 +807,6 @@ impl<R: Lanes> Batch<R> {
             passive_c: (R::of(passive_c.0), R::of(passive_c.1)),
             passive_angle: R::of(stepper_angle_deg(0.5 * (passive_c.0 + passive_c.1))),
             inv_scales: obs_scales.iter().map(|s| R::of(1.0 / s)).collect(),
-            static_loads: (static_f, static_r),
             taps: road_taps(&config),
             course: Arc::new(course),
         };
@@ -840,12 +845,7 @@ impl<R: Lanes> Batch<R> {
         self.spec.num_envs
     }
 
-    fn reset_streams(
-        &mut self,
-        seed: u64,
-        stream_of: &dyn Fn(usize) -> u64,
-        obs: &mut [f32],
-    ) -> Result<(), EnvError> {
+    fn reset_streams(&mut self, seed: u64, stream_of: &dyn Fn(usize) -> u64, obs: &mut [f32]) -> Result<(), EnvError> {
         let n = self.num_cars();
         let od = self.spec.obs_dim;
         if obs.len() != n * od {
@@ -1222,8 +1222,7 @@ impl<R: Lanes> Batch<R> {
             let (pe, pc) = d.passive_c;
             match cfg.control.mode {
                 ControlMode::Active | ControlMode::Passive => {
-                    let fmax =
-                        R::of(if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 });
+                    let fmax = R::of(if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 });
                     for l in 0..lanes {
                         u.u_f[l] = af[l] * fmax;
                         u.u_r[l] = ar[l] * fmax;
@@ -1391,7 +1390,8 @@ impl<R: Lanes> Batch<R> {
 
     fn metrics(&mut self) -> Result<Metrics, EnvError> {
         let n = self.num_cars();
-        let (static_f, static_r) = self.d.static_loads;
+        // the static loads the kernel caps the tyre forces at (an airborne wheel: ratio 0 exactly)
+        let (static_f, static_r) = (self.d.kernel.static_f.wide(), self.d.kernel.static_r.wide());
         let names: Vec<String> = METRIC_NAMES.iter().map(|s| s.to_string()).collect();
         let mut values = Vec::with_capacity(n * names.len());
         for t in &mut self.tiles {

@@ -1,8 +1,8 @@
 //! Metrics of MODEL.md §8: RMS about the mean, J̄, ISO 2631-1 Wk-weighted passenger acceleration
 //! and its comfort band, tyre lift-off; plus Welch's PSD estimate for spectra and tests.
 
-use rustfft::{num_complex::Complex, FftPlanner};
 use crate::real::Real;
+use rustfft::{num_complex::Complex, FftPlanner};
 
 /// Names of the per-car metrics reported by the batched env, in column order.
 pub const METRIC_NAMES: [&str; 28] = [

@@ -2,7 +2,8 @@
 //! limit cases, determinism and batch/single-car equivalence.
 
 use halfcar_env::model::{rk4_step, static_equilibrium, Plant, StrutInput};
-use halfcar_env::params::{ControlMode, DamperModel, RearRoad};
+use halfcar_env::params::{ControlMode, DamperModel, Precision, RearRoad};
+use halfcar_env::real::Real;
 use halfcar_env::road::Road;
 use halfcar_env::summary::{run_constant_action, HEADLINE};
 use halfcar_env::testdata::oracle_f64;
@@ -35,27 +36,38 @@ fn passive(mut c: Config) -> Config {
     c
 }
 
+/// Both precisions of the batched kernel: every MODEL.md figure below holds in each, within the
+/// same tolerance (issue 27).
+const PRECISIONS: [Precision; 2] = [Precision::F64, Precision::F32];
+
+fn with_precision(mut c: Config, p: Precision) -> Config {
+    c.sim.precision = p;
+    c
+}
+
 #[test]
 fn linear_passive_reproduces_lyapunov_row() {
     // MODEL.md §9 row 1 (exact, Lyapunov). 128 cars × 200 s = 25 600 car-seconds; the standard
     // error of each pooled RMS, measured from the spread between cars, comes out at 0.1–0.3 %.
     // We assert 1.5 % and, so that the tolerance provably exceeds the statistics, that it is at
     // least 4 standard errors.
-    let mut c = passive(Config::linear_passive());
-    c.sim.duration = 200.0;
-    let mut env = BatchEnv::new(c, 128).unwrap();
-    let m = run_constant_action(&mut env, 2024, [0.0, 0.0]).unwrap();
-    for key in RMS_KEYS {
-        let want = oracle_f64(&["passive_linear", key]);
-        let (got, se) = pooled(&m, key);
-        let tol = 0.015 * want;
-        assert!(4.0 * se < tol, "{key}: standard error {se} too large for the tolerance");
-        assert!((got - want).abs() < tol, "{key}: simulated {got} vs Lyapunov {want} (s.e. {se})");
+    for p in PRECISIONS {
+        let mut c = with_precision(passive(Config::linear_passive()), p);
+        c.sim.duration = 200.0;
+        let mut env = BatchEnv::new(c, 128).unwrap();
+        let m = run_constant_action(&mut env, 2024, [0.0, 0.0]).unwrap();
+        for key in RMS_KEYS {
+            let want = oracle_f64(&["passive_linear", key]);
+            let (got, se) = pooled(&m, key);
+            let tol = 0.015 * want;
+            assert!(4.0 * se < tol, "{p:?} {key}: standard error {se} too large for the tolerance");
+            assert!((got - want).abs() < tol, "{p:?} {key}: simulated {got} vs Lyapunov {want} (s.e. {se})");
+        }
+        let j = m.mean("J", None).unwrap();
+        let js = column(&m, "J");
+        let se = (js.iter().map(|v| (v - j).powi(2)).sum::<f64>() / (js.len() as f64 - 1.0) / js.len() as f64).sqrt();
+        assert!(4.0 * se < 0.015 && (j - 1.0).abs() < 0.015, "{p:?}: J̄ = {j} ± {se}, exact 1");
     }
-    let j = m.mean("J", None).unwrap();
-    let js = column(&m, "J");
-    let se = (js.iter().map(|v| (v - j).powi(2)).sum::<f64>() / (js.len() as f64 - 1.0) / js.len() as f64).sqrt();
-    assert!(4.0 * se < 0.015 && (j - 1.0).abs() < 0.015, "J̄ = {j} ± {se}, exact 1");
 }
 
 #[test]
@@ -63,7 +75,13 @@ fn nonlinear_passive_delayed_matches_reference_row() {
     // MODEL.md §9 row 2 comes from an independent model over 3 × 100 s: its own statistical error
     // is that of 3 cars of 100 s. We simulate 64 such cars and accept a difference of 3 combined
     // standard errors, σ_car √(1/3 + 1/64), σ_car measured here.
-    let mut c = passive(Config::delayed_road());
+    for p in PRECISIONS {
+        nonlinear_passive_delayed_row(p);
+    }
+}
+
+fn nonlinear_passive_delayed_row(p: Precision) {
+    let mut c = with_precision(passive(Config::delayed_road()), p);
     c.sim.duration = 100.0;
     let mut env = BatchEnv::new(c, 64).unwrap();
     let m = run_constant_action(&mut env, 7, [0.0, 0.0]).unwrap();
@@ -84,7 +102,7 @@ fn nonlinear_passive_delayed_matches_reference_row() {
         let tol = 3.0 * sd * (1.0 / 3.0 + 1.0 / n).sqrt();
         // printed to 3 significant figures: add half a unit of the last digit
         let print = 0.5 * 10f64.powf(w.abs().log10().floor() - 2.0);
-        assert!((got - w).abs() < tol + print, "{key}: {got} vs reference {w} (tolerance {tol})");
+        assert!((got - w).abs() < tol + print, "{p:?} {key}: {got} vs reference {w} (tolerance {tol})");
     }
 }
 
@@ -92,24 +110,29 @@ fn nonlinear_passive_delayed_matches_reference_row() {
 fn nonlinear_sag_costs_about_ten_percent() {
     // MODEL.md §9: the asymmetric damper pushes the body down ~7 mm; J counts raw squares, so the
     // nonlinear passive car scores J̄ ≈ 1.09–1.12 over 10 s episodes on independent roads.
-    let mut env = BatchEnv::new(passive(Config::default()), 256).unwrap();
-    let m = run_constant_action(&mut env, 1, [0.0, 0.0]).unwrap();
-    let j = m.mean("J", None).unwrap();
-    assert!((1.07..1.14).contains(&j), "J̄ = {j}");
-    let sag = m.mean("front_travel_mean", None).unwrap();
-    assert!((-0.010..-0.004).contains(&sag), "mean front travel {sag} m (body sags: travel negative)");
+    for p in PRECISIONS {
+        let mut env = BatchEnv::new(with_precision(passive(Config::default()), p), 256).unwrap();
+        let m = run_constant_action(&mut env, 1, [0.0, 0.0]).unwrap();
+        let j = m.mean("J", None).unwrap();
+        assert!((1.07..1.14).contains(&j), "{p:?}: J̄ = {j}");
+        let sag = m.mean("front_travel_mean", None).unwrap();
+        assert!((-0.010..-0.004).contains(&sag), "{p:?}: mean front travel {sag} m (body sags: travel negative)");
+    }
 }
 
 #[test]
 fn zero_road_stays_at_rest() {
-    let mut c = Config::default();
-    c.road.roughness = Some(0.0);
-    let mut env = BatchEnv::new(c, 3).unwrap();
-    let m = run_constant_action(&mut env, 5, [0.0, 0.0]).unwrap();
-    for i in 0..3 {
-        assert_eq!(env.state(i), [0.0; 12]);
-        assert_eq!(m.get(i, "J").unwrap(), 0.0);
-        assert_eq!(m.get(i, "body_acc_rms").unwrap(), 0.0);
+    // exactly, in either precision: every force is an exact zero
+    for p in PRECISIONS {
+        let mut c = with_precision(Config::default(), p);
+        c.road.roughness = Some(0.0);
+        let mut env = BatchEnv::new(c, 3).unwrap();
+        let m = run_constant_action(&mut env, 5, [0.0, 0.0]).unwrap();
+        for i in 0..3 {
+            assert_eq!(env.state(i), [0.0; 12]);
+            assert_eq!(m.get(i, "J").unwrap(), 0.0);
+            assert_eq!(m.get(i, "body_acc_rms").unwrap(), 0.0);
+        }
     }
 }
 
@@ -145,7 +168,13 @@ fn wiggle(s: usize, k: usize) -> f32 {
 
 #[test]
 fn same_seed_is_bit_identical_on_one_and_two_threads() {
-    let mut c = Config::delayed_road();
+    for p in PRECISIONS {
+        bit_identical_on_one_and_two_threads(p);
+    }
+}
+
+fn bit_identical_on_one_and_two_threads(p: Precision) {
+    let mut c = with_precision(Config::delayed_road(), p);
     c.sim.duration = 0.5;
     c.sim.warmup = 0.1;
     // 1000 cars: four parallel chunks plus a partial tile
@@ -168,9 +197,10 @@ fn same_seed_is_bit_identical_on_one_and_two_threads() {
 
 #[test]
 fn batch_of_n_equals_n_single_car_runs() {
-    for mode in [ControlMode::Active, ControlMode::SemiActive] {
+    for (mode, p) in [ControlMode::Active, ControlMode::SemiActive].into_iter().flat_map(|m| PRECISIONS.map(|p| (m, p)))
+    {
         for rear in [RearRoad::Independent, RearRoad::Delayed] {
-            let mut c = Config::default();
+            let mut c = with_precision(Config::default(), p);
             c.control.mode = mode;
             c.road.rear = rear;
             c.sim.duration = 0.3; // 300 steps: one autoreset of every car included in 400 steps
@@ -219,9 +249,14 @@ fn batch_of_n_equals_n_single_car_runs() {
 #[test]
 fn kernel_equals_the_scalar_reference_model() {
     // The batched, vectorised kernel computes exactly what model::rk4_step and road::Road compute
-    // one car at a time.
+    // one car at a time, in each precision.
+    scalar_reference::<f64>(Precision::F64);
+    scalar_reference::<f32>(Precision::F32);
+}
+
+fn scalar_reference<R: Real>(precision: Precision) {
     for rear in [RearRoad::Independent, RearRoad::Delayed] {
-        let mut c = Config::default();
+        let mut c = with_precision(Config::default(), precision);
         c.road.rear = rear;
         c.observation = halfcar_env::params::ObservationPreset::Full;
         let n = 9;
@@ -229,20 +264,23 @@ fn kernel_equals_the_scalar_reference_model() {
         let od = env.spec().obs_dim;
         let mut obs = vec![0.0f32; n * od];
         env.reset(3, &mut obs).unwrap();
-        let plant = Plant::from_config(&c);
-        let mut cars: Vec<(Road, [f64; 10])> = (0..n)
+        let plant: Plant<R> = Plant::from_config(&c).to();
+        let wide = |x: &[R]| x.iter().map(|v| v.wide()).collect::<Vec<f64>>();
+        let wide2 = |q: (R, R)| (q.0.wide(), q.1.wide());
+        let mut cars: Vec<(Road<R>, [R; 10])> = (0..n)
             .map(|i| {
-                let road = Road::new(&c.road, c.sim.dt, c.vehicle.wheelbase(), 3, i as u64);
+                let road = Road::in_precision(&c.road, c.sim.dt, c.vehicle.wheelbase(), 3, i as u64);
                 let (qf, qr) = road.current();
                 (road, static_equilibrium(qf, qr, &plant))
             })
             .collect();
         for (i, (road, x)) in cars.iter().enumerate() {
             let s = env.state(i);
-            assert_eq!(&s[..10], &x[..]);
-            assert_eq!((s[10], s[11]), road.current());
+            assert_eq!(&s[..10], &wide(x)[..]);
+            assert_eq!((s[10], s[11]), wide2(road.current()));
         }
         let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+        let (ce, cc) = (R::of(2502.0), R::of(1034.0));
         for step in 0..500 {
             let a: Vec<f32> = (0..2 * n).map(|k| wiggle(step, k)).collect();
             env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
@@ -250,21 +288,23 @@ fn kernel_equals_the_scalar_reference_model() {
             for (i, (road, x)) in cars.iter_mut().enumerate() {
                 let q0 = road.current();
                 let q1 = road.advance();
-                let af = (a[2 * i] as f64).clamp(-1.0, 1.0);
-                let ar = (a[2 * i + 1] as f64).clamp(-1.0, 1.0);
+                let one = R::one();
+                let af = R::of_f32(a[2 * i]).max(-one).min(one);
+                let ar = R::of_f32(a[2 * i + 1]).max(-one).min(one);
+                let fmax = R::of(c.control.max_force);
                 let inp = StrutInput {
-                    u_f: af * c.control.max_force,
-                    u_r: ar * c.control.max_force,
-                    c_ext_f: 2502.0,
-                    c_comp_f: 1034.0,
-                    c_ext_r: 2502.0,
-                    c_comp_r: 1034.0,
-                    moment: 0.0,
+                    u_f: af * fmax,
+                    u_r: ar * fmax,
+                    c_ext_f: ce,
+                    c_comp_f: cc,
+                    c_ext_r: ce,
+                    c_comp_r: cc,
+                    moment: R::zero(),
                 };
-                rk4_step(x, q0, q1, c.sim.dt, &inp, &plant);
+                rk4_step(x, q0, q1, R::of(c.sim.dt), &inp, &plant);
                 let s = env.state(i);
-                assert_eq!(&s[..10], &x[..], "{rear:?} car {i} step {step}");
-                assert_eq!((s[10], s[11]), q1);
+                assert_eq!(&s[..10], &wide(x)[..], "{precision:?} {rear:?} car {i} step {step}");
+                assert_eq!((s[10], s[11]), wide2(q1));
             }
         }
     }

@@ -5,7 +5,7 @@
 use halfcar_env::car::OneCar;
 use halfcar_env::damper::SemiActiveMap;
 use halfcar_env::model::{rk4_step, static_equilibrium, Plant, StrutInput};
-use halfcar_env::params::{ControlMode, RearRoad};
+use halfcar_env::params::{ControlMode, Precision, RearRoad};
 use halfcar_env::road::Track;
 use halfcar_env::summary::run_constant_action;
 use halfcar_env::{BatchEnv, Config};
@@ -15,10 +15,20 @@ fn config(toml: &str) -> Config {
     Config::from_toml_str(toml).unwrap_or_else(|e| panic!("{e}\n{toml}"))
 }
 
-/// MODEL.md §10's reference case: linear damper and tyre, no stops, one 5 cm bump at 10 m/s.
+/// Both precisions of the batched kernel: MODEL.md §10's figures hold in each (issue 27).
+const PRECISIONS: [Precision; 2] = [Precision::F64, Precision::F32];
+
+/// MODEL.md §10's reference case: linear damper and tyre, no stops, one 5 cm bump at 10 m/s; in
+/// both precisions.
 #[test]
 fn model_md_reference_case_to_the_printed_digits() {
-    let c = config(
+    for p in PRECISIONS {
+        reference_case(p);
+    }
+}
+
+fn reference_case(p: Precision) {
+    let mut c = config(
         r#"
         [vehicle]
         tyre_contact = "linear"
@@ -40,6 +50,7 @@ fn model_md_reference_case_to_the_printed_digits() {
         length = 0.5
         "#,
     );
+    c.sim.precision = p;
     let mut env = BatchEnv::new(c, 1).unwrap();
     let m = run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap();
     // (metric, MODEL.md's value, half a unit of its last printed digit)
@@ -59,7 +70,7 @@ fn model_md_reference_case_to_the_printed_digits() {
     for (key, w, tol) in want {
         let got = m.get(0, key).unwrap();
         report.push_str(&format!("{key}: {got:.6} vs {w}\n"));
-        assert!((got - w).abs() <= tol, "{key}: {got} vs MODEL.md {w} (±{tol})\n{report}");
+        assert!((got - w).abs() <= tol, "{p:?} {key}: {got} vs MODEL.md {w} (±{tol})\n{report}");
     }
     assert_eq!(m.get(0, "bump_stop_fraction").unwrap(), 0.0, "no travel beyond 8 cm");
 }
@@ -82,19 +93,23 @@ fn unilateral_tyres_fly_and_stops_engage() {
         at = 5.0
         length = 0.5
         "#;
-    let run = |h: f64| {
-        let mut env = BatchEnv::new(config(&format!("{base}height = {h}\n")), 1).unwrap();
-        run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap()
-    };
-    let m = run(0.05);
-    for key in ["front_tyre_load_min_ratio", "rear_tyre_load_min_ratio"] {
-        assert_eq!(m.get(0, key).unwrap(), 0.0, "{key}: the unilateral tyre unloads to exactly 0");
+    for p in PRECISIONS {
+        let run = |h: f64| {
+            let mut c = config(&format!("{base}height = {h}\n"));
+            c.sim.precision = p;
+            let mut env = BatchEnv::new(c, 1).unwrap();
+            run_constant_action(&mut env, 0, [0.0, 0.0]).unwrap()
+        };
+        let m = run(0.05);
+        for key in ["front_tyre_load_min_ratio", "rear_tyre_load_min_ratio"] {
+            assert_eq!(m.get(0, key).unwrap(), 0.0, "{key}: the unilateral tyre unloads to exactly 0");
+        }
+        assert!(m.get(0, "tyre_liftoff_fraction").unwrap() > 0.01);
+        assert_eq!(m.get(0, "bump_stop_fraction").unwrap(), 0.0);
+        let m = run(0.15);
+        assert!(m.get(0, "bump_stop_fraction").unwrap() > 0.0, "{p:?}: a 15 cm bump at 10 m/s hits the stops");
+        assert!(m.get(0, "front_travel_max").unwrap() > 0.08);
     }
-    assert!(m.get(0, "tyre_liftoff_fraction").unwrap() > 0.01);
-    assert_eq!(m.get(0, "bump_stop_fraction").unwrap(), 0.0);
-    let m = run(0.15);
-    assert!(m.get(0, "bump_stop_fraction").unwrap() > 0.0, "a 15 cm bump at 10 m/s hits the stops");
-    assert!(m.get(0, "front_travel_max").unwrap() > 0.08);
 }
 
 /// Rows of one car's reference run: the state after every physics step.
@@ -313,9 +328,10 @@ fn the_one_car_plant_of_the_fmu_is_the_kernel_bit_for_bit() {
 
 #[test]
 fn rough_roads_are_bit_identical_on_one_and_two_threads() {
-    for (name, mut c) in rough_configs() {
+    for ((name, mut c), p) in rough_configs().into_iter().flat_map(|c| PRECISIONS.map(|p| (c.clone(), p))) {
         c.sim.duration = 0.4;
         c.sim.warmup = 0.1;
+        c.sim.precision = p;
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
@@ -324,7 +340,7 @@ fn rough_roads_are_bit_identical_on_one_and_two_threads() {
                 m.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
             })
         };
-        assert_eq!(run(1), run(2), "{name}");
+        assert_eq!(run(1), run(2), "{name} {p:?}");
     }
 }
 
@@ -342,8 +358,9 @@ fn a_deterministic_road_is_the_same_for_every_car_and_seed() {
 #[test]
 fn braking_pitches_the_nose_down() {
     // flat road, braking at 5 m/s² from 1 s: the pitch moment m_b h a_x < 0 tips the nose down
-    let c = config(
-        r#"[control]
+    for p in PRECISIONS {
+        let mut c = config(
+            r#"[control]
         mode = "passive"
         [sim]
         duration = 2.0
@@ -351,25 +368,33 @@ fn braking_pitches_the_nose_down() {
         [road]
         source = "flat"
         speed_profile = [[1.0, 20.0], [3.0, 10.0]]"#,
-    );
-    let mut env = BatchEnv::new(c.clone(), 1).unwrap();
-    let mut obs = vec![0.0f32; env.spec().obs_dim];
-    env.reset(0, &mut obs).unwrap();
-    let (mut r, mut te, mut tr) = ([0.0f32], [0u8], [0u8]);
-    let mut theta = vec![];
-    for _ in 0..2000 {
-        env.step(&[0.0, 0.0], StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+        );
+        c.sim.precision = p;
+        let mut env = BatchEnv::new(c.clone(), 1).unwrap();
+        let mut obs = vec![0.0f32; env.spec().obs_dim];
+        env.reset(0, &mut obs).unwrap();
+        let (mut r, mut te, mut tr) = ([0.0f32], [0u8], [0u8]);
+        let mut theta = vec![];
+        for _ in 0..2000 {
+            env.step(
+                &[0.0, 0.0],
+                StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
+            )
             .unwrap();
-        theta.push(env.state(0)[2]);
+            theta.push(env.state(0)[2]);
+        }
+        assert!(theta[..1000].iter().all(|&t| t == 0.0), "at constant speed on a flat road the car stays at rest");
+        // the static pitch under the moment: m_b h a_x over the pitch stiffness k_f a² + k_r b²
+        // (tyres in series make it a little larger)
+        let v = &c.vehicle;
+        let stiff = v.front_spring * v.cg_to_front_axle.powi(2) + v.rear_spring * v.cg_to_rear_axle.powi(2);
+        let quasi = v.body_mass * v.cg_height * -5.0 / stiff;
+        let end = theta[1999];
+        assert!(
+            end < 0.0 && (end / quasi - 1.0).abs() < 0.3,
+            "{p:?}: pitch {end} rad after 1 s of braking, quasi-static {quasi}"
+        );
     }
-    assert!(theta[..1000].iter().all(|&t| t == 0.0), "at constant speed on a flat road the car stays at rest");
-    // the static pitch under the moment: m_b h a_x over the pitch stiffness k_f a² + k_r b²
-    // (tyres in series make it a little larger)
-    let v = &c.vehicle;
-    let stiff = v.front_spring * v.cg_to_front_axle.powi(2) + v.rear_spring * v.cg_to_rear_axle.powi(2);
-    let quasi = v.body_mass * v.cg_height * -5.0 / stiff;
-    let end = theta[1999];
-    assert!(end < 0.0 && (end / quasi - 1.0).abs() < 0.3, "pitch {end} rad after 1 s of braking, quasi-static {quasi}");
 }
 
 #[test]
@@ -377,36 +402,39 @@ fn random_road_in_distance_has_the_filter_statistics() {
     // A profile that holds 10 m/s drives the random road through the per-step distance filter
     // (MODEL.md §10); its stationary variance is that of the road at 10 m/s. 64 cars × 60 s,
     // sampled every second (lag-1 s correlation exp(−2π·0.11) = 0.5): ~3800 samples, effective
-    // ~2300, so the variance's relative s.e. is ~3 %: 15 % is 5 s.e.
-    let c = config(
-        r#"[sim]
+    // ~2300, so the variance's relative s.e. is ~3 %: 15 % is 5 s.e. In both precisions.
+    for p in PRECISIONS {
+        let mut c = config(
+            r#"[sim]
         duration = 60.0
         [road]
         speed_profile = [[0.0, 10.0], [1.0, 10.0]]
         [control]
         mode = "passive""#,
-    );
-    let n = 64;
-    let mut env = BatchEnv::new(c.clone(), n).unwrap();
-    let mut obs = vec![0.0f32; n * env.spec().obs_dim];
-    env.reset(3, &mut obs).unwrap();
-    let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
-    let (mut sum, mut cnt) = (0.0, 0usize);
-    for k in 1..=59_000 {
-        env.step(
-            &vec![0.0; 2 * n],
-            StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
-        )
-        .unwrap();
-        if k % 1000 == 0 {
-            for i in 0..n {
-                sum += env.state(i)[10].powi(2);
-                cnt += 1;
+        );
+        c.sim.precision = p;
+        let n = 64;
+        let mut env = BatchEnv::new(c.clone(), n).unwrap();
+        let mut obs = vec![0.0f32; n * env.spec().obs_dim];
+        env.reset(3, &mut obs).unwrap();
+        let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+        let (mut sum, mut cnt) = (0.0, 0usize);
+        for k in 1..=59_000 {
+            env.step(
+                &vec![0.0; 2 * n],
+                StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr },
+            )
+            .unwrap();
+            if k % 1000 == 0 {
+                for i in 0..n {
+                    sum += env.state(i)[10].powi(2);
+                    cnt += 1;
+                }
             }
         }
+        let var = sum / cnt as f64;
+        assert!((var / c.road.variance() - 1.0).abs() < 0.15, "{p:?}: {var} vs {}", c.road.variance());
     }
-    let var = sum / cnt as f64;
-    assert!((var / c.road.variance() - 1.0).abs() < 0.15, "{var} vs {}", c.road.variance());
 }
 
 #[test]

@@ -1,14 +1,17 @@
 //! Same seed ⇒ the remote env returns bit-identical observations, rewards, flags and metrics to
-//! the local env, over a few thousand steps (three episodes each) with 1 and 4096 cars.
+//! the local env, over a few thousand steps (three episodes each) with 1 and 4096 cars, in each
+//! precision (`sim.precision`).
 
+use halfcar_env::params::Precision;
 use halfcar_env::BatchEnv;
 use halfcar_protocol::{RemoteEnv, RemoteEnvOptions};
 use halfcar_tests::{assert_same_trajectories, config_json, short_config, unique_name, ServerProc};
 use std::time::Duration;
 
-fn check(n: usize, steps: u64, seed: u64) {
-    let server = ServerProc::spawn(&unique_name(&format!("determinism{n}")), &[]);
-    let cfg = short_config();
+fn check(n: usize, steps: u64, seed: u64, precision: Precision) {
+    let server = ServerProc::spawn(&unique_name(&format!("determinism{n}{precision:?}")), &[]);
+    let mut cfg = short_config();
+    cfg.sim.precision = precision;
     let opts = RemoteEnvOptions { timeout: Duration::from_secs(30), ..Default::default() };
     let mut remote = RemoteEnv::connect(&server.name, Some(config_json(&cfg)), n, opts).unwrap();
     let mut local = BatchEnv::new(cfg, n).unwrap();
@@ -18,12 +21,22 @@ fn check(n: usize, steps: u64, seed: u64) {
 
 #[test]
 fn one_car_is_bit_identical_over_3000_steps() {
-    check(1, 3000, 42);
+    check(1, 3000, 42, Precision::F64);
+}
+
+#[test]
+fn one_f32_car_is_bit_identical_over_3000_steps() {
+    check(1, 3000, 42, Precision::F32);
 }
 
 #[test]
 fn batch_of_4096_is_bit_identical_over_2500_steps() {
-    check(4096, 2500, 7);
+    check(4096, 2500, 7, Precision::F64);
+}
+
+#[test]
+fn batch_of_4096_f32_cars_is_bit_identical_over_2500_steps() {
+    check(4096, 2500, 7, Precision::F32);
 }
 
 #[test]

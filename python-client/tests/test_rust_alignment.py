@@ -97,6 +97,13 @@ CASES = [
         {"control": {"mode": "semi_active"}, "sim": {"duration": 0.3, "warmup": 0.05}},
         ['control.mode="semi_active"', "sim.duration=0.3", "sim.warmup=0.05"],
     ),
+    (
+        4,
+        11,
+        (0.2, 0.4),
+        {"control": {"mode": "semi_active"}, "sim": {"duration": 0.5, "warmup": 0.1, "precision": "f32"}},
+        ['control.mode="semi_active"', "sim.duration=0.5", "sim.warmup=0.1", 'sim.precision="f32"'],
+    ),
 ]
 
 
@@ -117,14 +124,17 @@ def test_python_env_equals_rust_in_process_env(binary: str, cars, seed, action, 
         assert v == rust[k], f"{k}: python {v!r} != rust {rust[k]!r}"
 
 
-def test_observations_rewards_and_flags_equal_rust_bit_for_bit(binary: str, tmp_path) -> None:
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_observations_rewards_and_flags_equal_rust_bit_for_bit(binary: str, tmp_path, precision: str) -> None:
     """Step by step, through two autoresets, with random actions (some outside [-1, 1], so the
     clip is compared too): every observation, reward and flag of the Python env over shared memory
     equals what `halfcar-env rollout` (the in-process `BatchEnv`) writes for the same seed and
-    actions, byte for byte."""
+    actions, byte for byte, in each `sim.precision`."""
     cars, seed, steps = 5, 77, 130
-    config = {"observation": "sensors", "road": {"class": "C", "rear": "delayed"}, "sim": {"duration": 0.06, "warmup": 0.01}}
+    sim = {"duration": 0.06, "warmup": 0.01, "precision": precision}
+    config = {"observation": "sensors", "road": {"class": "C", "rear": "delayed"}, "sim": sim}
     sets = ['observation="sensors"', 'road.class="C"', 'road.rear="delayed"', "sim.duration=0.06", "sim.warmup=0.01"]
+    sets.append(f'sim.precision="{precision}"')
     actions = np.random.default_rng(3).uniform(-1.2, 1.2, (steps, cars, 2)).astype("<f4")
     (tmp_path / "actions.f32").write_bytes(actions.tobytes())
     args = [binary, "rollout", "--cars", str(cars), "--seed", str(seed)]

@@ -263,14 +263,11 @@ struct Held<R> {
 /// Channel-major scratch for a tile's observations (`sensors` and `full`).
 type ObsBlock = [[f32; LANES]; 12];
 
-/// Constants of the hot loop, copied by value, in the kernel's precision `R` (and in f64 what
-/// the episode's start, drawn in f64 in either precision, needs).
+/// Constants of the hot loop, copied by value, in the kernel's precision `R`.
 #[derive(Clone, Copy, Debug)]
 struct Kernel<R> {
     plant: Plant<R>,
     road: RoadFilter<R>,
-    /// the road filter in f64, for the stationary draw an episode starts from
-    road64: RoadFilter,
     delayed: bool,
     delay: (usize, f64),
     /// `delay.1` in precision `R`
@@ -774,11 +771,9 @@ impl<R: Lanes> Batch<R> {
         };
         let (static_f, static_r) = static_tyre_loads(&config.vehicle);
         const MTVV_TAU: f64 = 1.0;
-        let road64 = RoadFilter::new(&config.road, sim.dt);
         let kernel = Kernel {
             plant: Plant::from_config(&config).to(),
-            road: road64.to(),
-            road64,
+            road: RoadFilter::new(&config.road, sim.dt).to(),
             delayed,
             delay,
             delay_frac: R::of(delay.1),
@@ -878,35 +873,32 @@ impl<R: Lanes> Batch<R> {
     }
 }
 
-/// Starts a new episode in lane `l` of tile `t` (stream state already set). The road an episode
-/// starts on is drawn in f64 and rounded to `R` (once per episode: the cost does not matter, and
-/// both precisions start on the same road).
+/// Starts a new episode in lane `l` of tile `t` (stream state already set).
 fn reset_lane<R: Real>(t: &mut Tile<R>, l: usize, k: &Kernel<R>, c: &Course, pos: usize) {
-    let (mut qf, mut qr) = (0.0, 0.0);
+    let (mut qf, mut qr) = (R::zero(), R::zero());
     if k.random {
-        let hist: Vec<f64> = if k.delayed && k.profile {
+        let hist: Vec<R> = if k.delayed && k.profile {
             // the rear wheel where the course puts it at the start
-            let hist = rng_start(&k.road64, k.hist_len, &mut t.rng[l]);
+            let hist = rng_start(&k.road, k.hist_len, &mut t.rng[l]);
             let (lag, frac) = c.lag[0];
-            let n = hist.len();
-            (qf, qr) = (hist[n - 1], (1.0 - frac) * hist[n - 1 - lag] + frac * hist[n - 2 - lag]);
+            let (n, frac) = (hist.len(), R::of(frac));
+            (qf, qr) = (hist[n - 1], (R::one() - frac) * hist[n - 1 - lag] + frac * hist[n - 2 - lag]);
             hist
         } else {
             let mode = if k.delayed { RearRoad::Delayed } else { RearRoad::Independent };
-            let (f, r, hist) = start(&k.road64, mode, k.delay, k.lead, &mut t.rng[l]);
+            let (f, r, hist) = start(&k.road, mode, k.delay, k.lead, &mut t.rng[l]);
             (qf, qr) = (f, r);
             hist.into()
         };
         // the horizon (newest sample) goes to slot `pos`
         for (age, v) in hist.iter().rev().enumerate() {
-            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = R::of(*v);
+            t.hist[(pos + k.hist_len - age) % k.hist_len][l] = *v;
         }
     }
     if k.det {
-        qf += c.det_f[0];
-        qr += c.det_r[0];
+        qf += R::of(c.det_f[0]);
+        qr += R::of(c.det_r[0]);
     }
-    let (qf, qr) = (R::of(qf), R::of(qr));
     t.qf[l] = qf;
     t.qr[l] = qr;
     let x = static_equilibrium(qf, qr, &k.plant);

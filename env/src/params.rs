@@ -525,14 +525,15 @@ pub struct SimParams {
     pub duration: f64,
     /// Time at the start of each episode excluded from the metrics, s.
     pub warmup: f64,
-    /// The float type the batched env computes the physics in: `"f64"` (reference runs) or
-    /// `"f32"` (about twice the throughput; the sums behind every metric stay f64).
+    /// The float type the batched env computes the physics in: `"f32"` (default: about twice the
+    /// throughput, every MODEL.md figure within its tolerance, J̄ and RMS within 1e-4 of f64; the
+    /// sums behind every metric stay f64) or `"f64"` (reference runs).
     pub precision: Precision,
 }
 
 impl Default for SimParams {
     fn default() -> Self {
-        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0, precision: Precision::F64 }
+        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0, precision: Precision::F32 }
     }
 }
 
@@ -542,9 +543,9 @@ impl Default for SimParams {
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
     /// Double precision.
-    #[default]
     F64,
-    /// Single precision.
+    /// Single precision (the default).
+    #[default]
     F32,
 }
 

@@ -147,7 +147,7 @@ fn the_damped_car_loses_energy_in_f32() {
 fn precision_is_a_config_key_with_a_clear_error() {
     let c = Config::from_toml_str("[sim]\nprecision = \"f32\"\n").unwrap();
     assert_eq!(c.sim.precision, Precision::F32);
-    assert_eq!(Config::default().sim.precision, Precision::F64);
+    assert_eq!(Config::default().sim.precision, Precision::F32, "f32 is the default");
     let e = Config::from_toml_str("[sim]\nprecision = \"f16\"\n").unwrap_err().to_string();
     assert!(e.contains("sim.precision") && e.contains("f32") && e.contains("f64"), "{e}");
     let e = Config::load(None, &["sim.precision=\"double\"".into()]).unwrap_err().to_string();

@@ -1,7 +1,7 @@
 //! Road preview (issue 9): the look-ahead generator and the `preview` / `preview_state`
 //! observations line up in time with the road the wheels actually meet, to the sample.
 
-use halfcar_env::params::{ObservationPreset, RearRoad};
+use halfcar_env::params::{ObservationPreset, Precision, RearRoad};
 use halfcar_env::{BatchEnv, Config};
 use halfcar_protocol::{StepBuffers, VecEnv};
 
@@ -53,9 +53,15 @@ fn run(c: Config, cars: usize, steps: usize) -> Run {
     out
 }
 
-fn scaled(v: f64, scale: f64) -> f32 {
-    (v * (1.0 / scale)) as f32
+/// A road sample `v` (exact in f64) as the kernel of precision `p` scales it into an observation.
+fn scaled(v: f64, scale: f64, p: Precision) -> f32 {
+    match p {
+        Precision::F64 => (v * (1.0 / scale)) as f32,
+        Precision::F32 => v as f32 * (1.0 / scale) as f32,
+    }
 }
+
+const PRECISIONS: [Precision; 2] = [Precision::F64, Precision::F32];
 
 #[test]
 fn the_road_under_the_wheels_does_not_depend_on_the_look_ahead() {
@@ -70,7 +76,14 @@ fn the_road_under_the_wheels_does_not_depend_on_the_look_ahead() {
 
 #[test]
 fn preview_channels_are_the_road_the_wheels_meet_later() {
-    let c = config(ObservationPreset::Preview, 0.5);
+    for p in PRECISIONS {
+        preview_channels(p);
+    }
+}
+
+fn preview_channels(p: Precision) {
+    let mut c = config(ObservationPreset::Preview, 0.5);
+    c.sim.precision = p;
     let env = BatchEnv::new(c.clone(), 1).unwrap();
     let spec = env.spec().clone();
     assert_eq!(spec.obs_dim, 9 + 20);
@@ -93,19 +106,19 @@ fn preview_channels_are_the_road_the_wheels_meet_later() {
                 assert_eq!(qr, r.road[k - delay][i].0, "step {k} car {i}");
                 checked[0] += 1;
             }
-            assert_eq!(row[9], scaled(qf, scale), "road_ahead_0 is q_f");
-            assert_eq!(row[19], scaled(qr, scale), "road_rear_0 is q_r");
+            assert_eq!(row[9], scaled(qf, scale, p), "road_ahead_0 is q_f");
+            assert_eq!(row[19], scaled(qr, scale, p), "road_rear_0 is q_r");
             for j in 0..10 {
                 // what the front wheel meets j·50 steps later
                 let later = k + j * ahead_step;
                 if later < r.obs.len() && r.episode[later][i] == r.episode[k][i] {
-                    assert_eq!(row[9 + j], scaled(r.road[later][i].0, scale), "road_ahead_{j} step {k}");
+                    assert_eq!(row[9 + j], scaled(r.road[later][i].0, scale, p), "road_ahead_{j} step {k}");
                     checked[1] += 1;
                 }
                 // what the rear wheel meets j·14 steps later
                 let later = k + j * rear_step;
                 if later < r.obs.len() && r.episode[later][i] == r.episode[k][i] {
-                    assert_eq!(row[19 + j], scaled(r.road[later][i].1, scale), "road_rear_{j} step {k}");
+                    assert_eq!(row[19 + j], scaled(r.road[later][i].1, scale, p), "road_rear_{j} step {k}");
                     checked[2] += 1;
                 }
             }
@@ -118,7 +131,14 @@ fn preview_channels_are_the_road_the_wheels_meet_later() {
 
 #[test]
 fn preview_state_holds_every_sample_from_the_horizon_to_the_rear_wheel() {
-    let c = config(ObservationPreset::PreviewState, 0.1);
+    for p in PRECISIONS {
+        preview_state(p);
+    }
+}
+
+fn preview_state(p: Precision) {
+    let mut c = config(ObservationPreset::PreviewState, 0.1);
+    c.sim.precision = p;
     let r = run(c.clone(), 3, 2000);
     let env = BatchEnv::new(c, 1).unwrap();
     let spec = env.spec();
@@ -136,7 +156,7 @@ fn preview_state_holds_every_sample_from_the_horizon_to_the_rear_wheel() {
                 // steps (j ≤ lead) or passed by it j − lead steps ago
                 let t = k as i64 + lead as i64 - j as i64;
                 if t >= 0 && (t as usize) < r.obs.len() && r.episode[t as usize][i] == r.episode[k][i] {
-                    assert_eq!(row[10 + j], scaled(r.road[t as usize][i].0, scale), "road_{j} step {k}");
+                    assert_eq!(row[10 + j], scaled(r.road[t as usize][i].0, scale, p), "road_{j} step {k}");
                     checked += 1;
                 }
             }
@@ -168,7 +188,14 @@ fn preview_needs_a_delayed_road_and_a_bounded_history() {
 
 #[test]
 fn quadratic_spacing_puts_the_look_ahead_samples_at_i_squared() {
+    for p in PRECISIONS {
+        quadratic_spacing(p);
+    }
+}
+
+fn quadratic_spacing(p: Precision) {
     let mut c = config(ObservationPreset::Preview, 0.5);
+    c.sim.precision = p;
     c.road.preview_samples = 5;
     c.road.preview_spacing = halfcar_env::params::PreviewSpacing::Quadratic;
     let scale = BatchEnv::new(c.clone(), 1).unwrap().spec().obs_scales[9];
@@ -183,12 +210,12 @@ fn quadratic_spacing_puts_the_look_ahead_samples_at_i_squared() {
             for (j, &s) in ahead.iter().enumerate() {
                 let later = k + s;
                 if later < r.obs.len() && r.episode[later][i] == r.episode[k][i] {
-                    assert_eq!(row[9 + j], scaled(r.road[later][i].0, scale), "road_ahead_{j} step {k}");
+                    assert_eq!(row[9 + j], scaled(r.road[later][i].0, scale, p), "road_ahead_{j} step {k}");
                     checked += 1;
                 }
             }
             // the wheelbase samples do not move: road_rear_0 is still q_r
-            assert_eq!(row[9 + 5], scaled(r.road[k][i].1, scale));
+            assert_eq!(row[9 + 5], scaled(r.road[k][i].1, scale, p));
         }
     }
     assert!(checked > 20_000, "{checked}");

@@ -250,7 +250,11 @@ pub fn rough_configs() -> Vec<(&'static str, Config)> {
 
 #[test]
 fn kernel_equals_the_one_car_reference_on_rough_roads() {
+    // the one-car reference (`car::OneCar`, the plant FMU's model) is f64: the f64 kernel equals it
+    // bit for bit; the f32 kernel equals the generic scalar model of its own precision
+    // (`physics.rs`) and f64's figures to 1e-4 (`precision.rs`)
     for (name, mut c) in rough_configs() {
+        c.sim.precision = Precision::F64;
         c.sim.duration = 2.5;
         c.sim.warmup = 0.0;
         let n = 5;
@@ -277,8 +281,9 @@ fn kernel_equals_the_one_car_reference_on_rough_roads() {
 fn the_one_car_plant_of_the_fmu_is_the_kernel_bit_for_bit() {
     // `car::OneCar` (what the plant FMU integrates) driven by the one-car road reference gives
     // the kernel's states, accelerations and cost J on every rough config (both control modes,
-    // flying wheels, stops, the pitch moment of a speed profile)
+    // flying wheels, stops, the pitch moment of a speed profile); the FMU is f64, like its kernel
     for (name, mut c) in rough_configs() {
+        c.sim.precision = Precision::F64;
         c.sim.duration = 2.0;
         c.sim.warmup = 0.25;
         let (n, steps) = (3, 2000);

@@ -27,7 +27,10 @@ from halfcar_gym import find_binary
 from halfcar_gym._server import find_train_binary
 
 # short episodes keep the debug builds quick: 2 s with 0.5 s of warm-up, 1 ms steps
-SETS = ["--set", "sim.duration=2", "--set", "sim.warmup=0.5"]
+# The FMUs compute in f64, the reference precision of the tools that import them; the Rust runs
+# they are compared with bit for bit run the f64 kernel (the env's default is f32).
+F64 = ["--set", 'sim.precision="f64"']
+SETS = ["--set", "sim.duration=2", "--set", "sim.warmup=0.5", *F64]
 RUN = ["--generations", "3", "--population", "8", "--roads", "4", "--train-duration", "1.0"]
 ROUGH = """
 [vehicle]
@@ -227,7 +230,7 @@ def drive_plant(s: Slave, tr: dict[str, np.ndarray], dt: float, **inputs: float)
 @pytest.mark.parametrize("case", ["random", "rough"])
 def test_plant_fmu_with_zero_force_reproduces_simulate(work: Path, bins: tuple[str, str], case: str) -> None:
     trace = work / f"sim_{case}.csv"
-    cfg = ["--config", str(work / "rough.toml")] if case == "rough" else SETS
+    cfg = ["--config", str(work / "rough.toml"), *F64] if case == "rough" else SETS
     run(bins[0], "simulate", *cfg, "--cars", "1", "--seed", "5", "--trace", str(trace), "--json")
     tr = read_csv(trace)
     fmu = work / ("plant_rough.fmu" if case == "rough" else "plant.fmu")

@@ -270,28 +270,38 @@ fn report_rejects_bad_options_by_name() {
 /// The traces are the env's own signals: the RMS about the mean of car 0's recorded channels
 /// after the warm-up equals the env's metric of the same car. With one physics step per control
 /// step the samples are the same; only the summation differs (running sums in the env, a
-/// two-pass mean here), so 1e-9 relative covers the rounding of ~10⁴ f64 additions.
+/// two-pass mean here), so 1e-9 relative covers the rounding of ~10⁴ f64 additions in f64. In f32
+/// (the default) the env sums each 64-step block in float32 before adding it to its f64 sums: at
+/// most 64 roundings of 6e-8 per block (4e-6), which the sum-of-squares-minus-mean² form can
+/// double where the mean is as large as the RMS (the travel's sag), so 1e-5.
 #[test]
 fn traces_reproduce_the_env_metrics() {
-    let mut config = Config::default();
-    config.sim.duration = 3.0;
-    for policy in ["lqr", "skyhook@semi_active", "passive"] {
-        let (t, m) = record_trace(policy, &config, 7, 3).unwrap();
-        for car in 0..3 {
-            for (ch, metric) in [
-                ("body_acc", "body_acc_rms"),
-                ("pitch_acc", "pitch_acc_rms"),
-                ("passenger_acc", "passenger_acc_rms"),
-                ("front_travel", "front_travel_rms"),
-                ("rear_travel", "rear_travel_rms"),
-                ("front_tyre_load", "front_tyre_load_rms"),
-                ("rear_tyre_load", "rear_tyre_load_rms"),
-            ] {
-                let x = &t.channel(ch, car)[t.warmup_steps..];
-                let mean = x.iter().sum::<f64>() / x.len() as f64;
-                let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-                let want = m.get(car, metric).unwrap();
-                assert!((rms / want - 1.0).abs() < 1e-9, "{policy} car {car} {ch}: trace {rms} vs env {want}");
+    use halfcar_env::params::Precision;
+    for (precision, tol) in [(Precision::F64, 1e-9), (Precision::F32, 1e-5)] {
+        let mut config = Config::default();
+        config.sim.duration = 3.0;
+        config.sim.precision = precision;
+        for policy in ["lqr", "skyhook@semi_active", "passive"] {
+            let (t, m) = record_trace(policy, &config, 7, 3).unwrap();
+            for car in 0..3 {
+                for (ch, metric) in [
+                    ("body_acc", "body_acc_rms"),
+                    ("pitch_acc", "pitch_acc_rms"),
+                    ("passenger_acc", "passenger_acc_rms"),
+                    ("front_travel", "front_travel_rms"),
+                    ("rear_travel", "rear_travel_rms"),
+                    ("front_tyre_load", "front_tyre_load_rms"),
+                    ("rear_tyre_load", "rear_tyre_load_rms"),
+                ] {
+                    let x = &t.channel(ch, car)[t.warmup_steps..];
+                    let mean = x.iter().sum::<f64>() / x.len() as f64;
+                    let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+                    let want = m.get(car, metric).unwrap();
+                    assert!(
+                        (rms / want - 1.0).abs() < tol,
+                        "{precision:?} {policy} car {car} {ch}: trace {rms} vs env {want}"
+                    );
+                }
             }
         }
     }

@@ -88,24 +88,14 @@ impl Road {
 }
 
 impl<R: Real> Road<R> {
-    /// [`Road::new`] in precision `R`, as the batched kernel of that precision computes it: the
-    /// starting road drawn in f64 and rounded, every later step in `R`.
+    /// [`Road::new`] in precision `R`, as the batched kernel of that precision computes it.
     pub fn in_precision(r: &RoadParams, dt: f64, wheelbase: f64, seed: u64, index: u64) -> Self {
-        let filter = RoadFilter::new(r, dt);
+        let filter = RoadFilter::new(r, dt).to();
         let mut state = rng::stream_state(seed, index);
         let delay = rear_delay_steps(wheelbase, r.speed, dt);
         let lead = if r.rear == RearRoad::Delayed { r.lead_steps(dt) } else { 0 };
         let (qf, qr, hist) = start(&filter, r.rear, delay, lead, &mut state);
-        Self {
-            filter: filter.to(),
-            rear: r.rear,
-            state,
-            qf: R::of(qf),
-            qr: R::of(qr),
-            hist: hist.into_iter().map(R::of).collect(),
-            delay: (delay.0, R::of(delay.1)),
-            lead,
-        }
+        Self { filter, rear: r.rear, state, qf, qr, hist, delay: (delay.0, R::of(delay.1)), lead }
     }
     /// Current `(q_f, q_r)`.
     pub fn current(&self) -> (R, R) {
@@ -145,32 +135,34 @@ pub fn history_len(delay: (usize, f64), lead: usize) -> usize {
 
 /// Initial road: stationary draws; for the delayed mode a history of [`history_len`] front
 /// samples (oldest first) generated forward from a stationary draw. Returns `(q_f, q_r, hist)`.
-pub(crate) fn start(
-    f: &RoadFilter,
+/// In precision `R`, as the kernel of that precision steps the road on, so that the road under
+/// the wheels does not depend on how far ahead the history starts.
+pub(crate) fn start<R: Real>(
+    f: &RoadFilter<R>,
     rear: RearRoad,
     delay: (usize, f64),
     lead: usize,
     state: &mut u64,
-) -> (f64, f64, std::collections::VecDeque<f64>) {
-    let (n1, n2) = rng::normal_pair(state);
+) -> (R, R, std::collections::VecDeque<R>) {
+    let (n1, n2) = rng::normal_pair_of::<R>(state);
     let mut hist = std::collections::VecDeque::new();
     match rear {
         RearRoad::Independent => (f.sigma * n1, f.sigma * n2, hist),
         RearRoad::Delayed => {
             let len = history_len(delay, lead);
             hist.extend(history_from(f, f.sigma * n1, len, state));
-            (front_wheel(&hist, lead), delayed_rear(&hist, delay, lead), hist)
+            (front_wheel(&hist, lead), delayed_rear(&hist, (delay.0, R::of(delay.1)), lead), hist)
         }
     }
 }
 
 /// `len` front-road samples (oldest first) generated forward from the stationary draw `q0`.
-fn history_from(f: &RoadFilter, q0: f64, len: usize, state: &mut u64) -> Vec<f64> {
+fn history_from<R: Real>(f: &RoadFilter<R>, q0: R, len: usize, state: &mut u64) -> Vec<R> {
     let mut hist = Vec::with_capacity(len);
     let mut q = q0;
     hist.push(q);
     while hist.len() < len {
-        let (a, _) = rng::normal_pair(state);
+        let (a, _) = rng::normal_pair_of::<R>(state);
         q = f.next(q, a);
         hist.push(q);
     }
@@ -178,8 +170,8 @@ fn history_from(f: &RoadFilter, q0: f64, len: usize, state: &mut u64) -> Vec<f64
 }
 
 /// The delayed road's initial history of `len` samples, as [`start`] draws it.
-pub(crate) fn rng_start(f: &RoadFilter, len: usize, state: &mut u64) -> Vec<f64> {
-    let (n1, _) = rng::normal_pair(state);
+pub(crate) fn rng_start<R: Real>(f: &RoadFilter<R>, len: usize, state: &mut u64) -> Vec<R> {
+    let (n1, _) = rng::normal_pair_of::<R>(state);
     history_from(f, f.sigma * n1, len, state)
 }
 

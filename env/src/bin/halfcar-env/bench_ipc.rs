@@ -11,10 +11,13 @@
 //! on one thread. Their difference is the cost of moving a batch between cores that any
 //! two-process env pays on top of the in-process step (whose caller finds its buffers in its own
 //! core's cache), and so gives the ceiling of the `ipc` ratio.
+//!
+//! `--config FILE` and `--set SECTION.KEY=VALUE` configure the env of every row (the local one
+//! and the server's session alike), as for `simulate`; without them the defaults.
 
 use anyhow::{Context, Result};
 use clap::Args;
-use halfcar_env::{BatchEnv, Config};
+use halfcar_env::BatchEnv;
 use halfcar_protocol::wire::Layout;
 use halfcar_protocol::{RemoteEnv, RemoteEnvOptions, StepBuffers, VecEnv};
 use std::io::{BufRead, BufReader};
@@ -24,6 +27,9 @@ use std::time::{Duration, Instant};
 /// Options of `bench-ipc`.
 #[derive(Args, Debug, Clone)]
 pub struct BenchArgs {
+    // the env's config, for the local and the remote envs alike
+    #[command(flatten)]
+    config: super::ConfigArgs,
     /// Batch sizes to measure, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 4096, 65_536])]
     cars: Vec<usize>,
@@ -404,10 +410,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if let Some(name) = &a.echo_server {
         return echo_server(name);
     }
+    // before the server starts, so that a config error leaves no child behind
+    let config = a.config.load()?;
     let max = a.cars.iter().copied().max().unwrap_or(1);
     let name = format!("bench-ipc-{}", std::process::id());
     let _server = spawn_server(&name, max, 3)?;
-    let config = Config::default();
     let json: serde_json::Value = serde_json::from_str(&config.to_json())?;
     if !a.json {
         println!(

@@ -1,0 +1,169 @@
+#!/usr/bin/env python3
+"""Issue 27's speed ratio: the Rust in-process step against the numpy peer (``numpy_peer.py``, a
+batched numpy implementation of the same model and step), measured in one run at N = 1, 64, 4096
+in float64 and float32. Prints a Markdown table with the ratios Rust / numpy.
+
+    python-client/.venv/bin/python python-client/benchmarks/bench_peer.py [--seconds 2] [--cars 1,64,4096] [--precisions f64,f32]
+
+The Rust rows are ``halfcar-env bench-ipc --json`` 's ``local`` rows (a ``BatchEnv`` stepped
+in-process, all-zero actions, 200 ms of warm-up, then ``--seconds`` of steps; median and p99 of the
+step latency, car-steps/s = cars × steps / elapsed), with ``--set sim.precision=f32`` for float32:
+a binary without that key makes the script stop before measuring anything. The numpy rows are
+timed the same way. The peer accumulates its metrics from the first step (``warmup=0``), since the
+Rust step does that work in its warm-up too (masked).
+
+numpy runs on one thread here: the script sets ``OPENBLAS_NUM_THREADS=1`` (unless it is set) before
+numpy starts, since OpenBLAS's two threads made the peer's thin matrix products 2-20× slower on the
+2-vCPU EPYC. The Rust env steps N > 256 cars on both cores, as it does for its users.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from numpy_peer import NumpyHalfCars  # noqa: E402
+
+from halfcar_gym import find_binary  # noqa: E402
+
+DTYPES = {"f64": np.float64, "f32": np.float32}
+#: issue 27: "In-process f32 step at N = 4096 ≥ 20× the numpy peer"
+TARGET_CARS, TARGET_RATIO = 4096, 20.0
+
+
+def measure(step: Callable[[], object], n: int, seconds: float) -> dict[str, float]:
+    """Median and p99 step latency (µs) and car-steps/s over ``seconds`` after 200 ms of warm-up:
+    what ``bench-ipc``'s ``measure`` does for the Rust rows."""
+    clock = time.perf_counter
+    warm = clock() + 0.2
+    while clock() < warm:
+        step()
+    lat = []
+    start = clock()
+    end = start + seconds
+    while True:
+        t = clock()
+        step()
+        done = clock()
+        lat.append(done - t)
+        if done >= end:
+            break
+    total = clock() - start
+    us = np.array(lat) * 1e6
+    return {
+        "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)),
+        "car_steps_per_s": n * len(lat) / total,
+        "steps": len(lat),
+    }
+
+
+def bench_numpy(n: int, dtype: type, seconds: float, block: int) -> dict[str, float]:
+    env = NumpyHalfCars(n, dtype, seed=0, warmup=0.0, block=block)
+    env.reset()
+    a = np.zeros((n, 2), np.float32)
+    return measure(lambda: env.step(a), n, seconds)
+
+
+def precision_args(precision: str) -> list[str]:
+    """The config option of a precision: none for f64 (the default), the key for f32."""
+    return [] if precision == "f64" else ["--set", f"sim.precision={precision}"]
+
+
+def check_binary(binary: str, precisions: list[str]) -> None:
+    """Stops with a clear message when the binary refuses a precision's config (a build from before
+    ``sim.precision``), before anything is measured."""
+    for p in precisions:
+        r = subprocess.run([binary, "config", *precision_args(p)], capture_output=True, text=True, timeout=60)
+        if r.returncode != 0:
+            reason = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit code {r.returncode}"
+            sys.exit(
+                f"bench_peer: {binary} cannot run the {p} env ({' '.join(precision_args(p))}): {reason}\n"
+                f"Build halfcar-env from a tree that has the sim.precision key, or measure --precisions f64."
+            )
+
+
+def bench_rust(binary: str, cars: list[int], seconds: float, precision: str) -> dict[int, dict[str, float]]:
+    """bench-ipc's ``local`` rows (one round: the remote rows it also measures are not used)."""
+    cmd = [binary, "bench-ipc", "--json", "--rounds", "1", "--seconds", str(seconds)]
+    cmd += ["--cars", ",".join(map(str, cars)), *precision_args(precision)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600).stdout
+    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    return {int(r["cars"]): r for r in rows if r["env"] == "local"}
+
+
+def cpu_model() -> str:
+    """lscpu's model name (platform's processor string where lscpu is missing)."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+    except OSError:
+        out = ""
+    for line in out.splitlines():
+        if line.startswith("Model name:"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cars", default="1,64,4096")
+    ap.add_argument("--seconds", type=float, default=2.0, help="seconds of stepping per row")
+    ap.add_argument("--precisions", default="f64,f32", help="comma-separated: f64, f32")
+    ap.add_argument("--block", type=int, default=NumpyHalfCars.DEFAULT_BLOCK, help="the peer's cars per block")
+    ap.add_argument("--json", action="store_true", help="also print one JSON line per row (stderr)")
+    args = ap.parse_args()
+    cars = [int(c) for c in args.cars.split(",")]
+    precisions = args.precisions.split(",")
+    unknown = [p for p in precisions if p not in DTYPES]
+    if unknown:
+        ap.error(f"--precisions {args.precisions}: {', '.join(unknown)} is not one of {', '.join(DTYPES)}")
+    binary = find_binary()
+    check_binary(binary, precisions)
+    rows = []
+    for p in precisions:
+        rust = bench_rust(binary, cars, args.seconds, p)
+        for n in cars:
+            rows.append((n, p, bench_numpy(n, DTYPES[p], args.seconds, args.block), rust[n]))
+    blas = os.environ["OPENBLAS_NUM_THREADS"]
+    print(
+        f"\nMachine: {cpu_model()}, {os.cpu_count()} CPUs; Python {platform.python_version()}, numpy {np.__version__} "
+        f"(OPENBLAS_NUM_THREADS={blas}); {args.seconds} s per row after 200 ms of warm-up; actions all zero\n"
+    )
+    print(
+        "| N | precision | numpy peer median µs | p99 µs | car-steps/s | Rust in-process median µs | p99 µs "
+        "| car-steps/s | Rust / numpy |"
+    )
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+    for n, p, peer, rust in rows:
+        ratio = rust["car_steps_per_s"] / peer["car_steps_per_s"]
+        print(
+            f"| {n} | {p} | {peer['median_us']:.1f} | {peer['p99_us']:.1f} | {peer['car_steps_per_s']:.3g} "
+            f"| {rust['median_us']:.1f} | {rust['p99_us']:.1f} | {rust['car_steps_per_s']:.3g} | {ratio:.1f}× |"
+        )
+        if args.json:
+            print(json.dumps({"cars": n, "precision": p, "numpy": peer, "rust": rust, "ratio": ratio}), file=sys.stderr)
+    print()
+    for n, p, peer, rust in rows:
+        if n == TARGET_CARS:
+            ratio = rust["car_steps_per_s"] / peer["car_steps_per_s"]
+            ok = "PASS" if ratio >= TARGET_RATIO else "MISS"
+            aim = "the issue's target" if p == "f32" else "the f32 target, for reference"
+            print(f"- {ok}: N = {n} {p}: Rust {ratio:.1f}× the numpy peer ({aim}: ≥ {TARGET_RATIO:.0f}×)")
+
+
+if __name__ == "__main__":
+    main()

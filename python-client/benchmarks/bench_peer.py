@@ -72,8 +72,8 @@ def measure(step: Callable[[], object], n: int, seconds: float) -> dict[str, flo
     }
 
 
-def bench_numpy(n: int, dtype: type, seconds: float, block: int) -> dict[str, float]:
-    env = NumpyHalfCars(n, dtype, seed=0, warmup=0.0, block=block)
+def bench_numpy(n: int, dtype: type, seconds: float) -> dict[str, float]:
+    env = NumpyHalfCars(n, dtype, seed=0, warmup=0.0)
     env.reset()
     a = np.zeros((n, 2), np.float32)
     return measure(lambda: env.step(a), n, seconds)
@@ -88,7 +88,9 @@ def check_binary(binary: str, precisions: list[str]) -> None:
     """Stops with a clear message when the binary refuses a precision's config (a build from before
     ``sim.precision``), before anything is measured."""
     for p in precisions:
-        r = subprocess.run([binary, "config", *precision_args(p)], capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [binary, "config", *precision_args(p)], check=False, capture_output=True, text=True, timeout=60
+        )
         if r.returncode != 0:
             reason = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit code {r.returncode}"
             sys.exit(
@@ -109,7 +111,7 @@ def bench_rust(binary: str, cars: list[int], seconds: float, precision: str) -> 
 def cpu_model() -> str:
     """lscpu's model name (platform's processor string where lscpu is missing)."""
     try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+        out = subprocess.run(["lscpu"], check=False, capture_output=True, text=True, timeout=10).stdout
     except OSError:
         out = ""
     for line in out.splitlines():
@@ -123,7 +125,6 @@ def main() -> None:
     ap.add_argument("--cars", default="1,64,4096")
     ap.add_argument("--seconds", type=float, default=2.0, help="seconds of stepping per row")
     ap.add_argument("--precisions", default="f64,f32", help="comma-separated: f64, f32")
-    ap.add_argument("--block", type=int, default=NumpyHalfCars.DEFAULT_BLOCK, help="the peer's cars per block")
     ap.add_argument("--json", action="store_true", help="also print one JSON line per row (stderr)")
     args = ap.parse_args()
     cars = [int(c) for c in args.cars.split(",")]
@@ -137,7 +138,7 @@ def main() -> None:
     for p in precisions:
         rust = bench_rust(binary, cars, args.seconds, p)
         for n in cars:
-            rows.append((n, p, bench_numpy(n, DTYPES[p], args.seconds, args.block), rust[n]))
+            rows.append((n, p, bench_numpy(n, DTYPES[p], args.seconds), rust[n]))
     blas = os.environ["OPENBLAS_NUM_THREADS"]
     print(
         f"\nMachine: {cpu_model()}, {os.cpu_count()} CPUs; Python {platform.python_version()}, numpy {np.__version__} "

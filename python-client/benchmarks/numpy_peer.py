@@ -22,30 +22,38 @@ default config (``env/src/batch.rs``: ``sensors`` observation, ``active`` mode, 
   (a displacement more than 0.5 m from where the car would rest on the road, or a non-finite
   state) with the Rust's reward for a diverged car.
 
-How it is made fast (measured on the 2-vCPU EPYC, see ``bench_peer.py``): the state is a structure
-of arrays, one row of N cars per quantity. Everything linear in the state, the road and the force
-is one small matrix product per derivative evaluation (the strut, seat and tyre forces and the
-accelerations they cause); only the three non-smooth parts are elementwise: the damper's
-extra rebound coefficient on ``max(V, 0)``, the bump stops' ``d − clip(d, ±d_lim)`` and the tyre's
-``max(k_t t − F_static, 0)``, whose forces a second small product adds to the accelerations. Each
-RK4 stage writes its state and derivative into adjacent rows of one buffer (``[…, position,
-velocity, acceleration]``: the derivative of ``[position, velocity]`` is the next 10 rows), so
-that a stage's input is two in-place operations and the RK4 combination one product over the four
-stages' derivatives. The Wk cascade (four biquads) is one 9 × 9 product on ``[filter state,
-input]``. Every array is preallocated, every operation writes into it with ``out=``, and the cars
-are processed in blocks (512 by default) that keep a block's working set in the core's L2 cache.
-For 64 cars and more this is several times faster than writing the same step as one ufunc per
-term; see ``bench_peer.py``'s docstring for the figures.
+How it is made fast. The state is a structure of arrays: one row of N cars per quantity. Everything
+linear in the state, the road and the force is one small matrix product per derivative evaluation:
+the strut, seat and tyre forces and the accelerations they cause, a (13, 15) matrix on the rows
+``[1, q_f, q_r, a_f, a_r, 5 positions, 5 velocities]``. The non-smooth parts are two ufuncs on
+rows the same product gives: ``max(·, 0)`` of the strut velocities (the damper's extra rebound
+coefficient), of the tyres' excess over their static loads and of the travel beyond the bump
+stops, ``min(·, 0)`` of the travel beyond the rebound stops; a (5, 8) product adds their forces to
+the accelerations. Each RK4 stage writes its state and derivative into adjacent rows of one buffer
+(``[…, positions, velocities, accelerations]``: the derivative of ``[positions, velocities]`` is
+the next 10 rows), so that a stage's input is two in-place operations and the RK4 combination one
+product over a view of the four stages' derivatives. The Wk cascade (four biquads) is one 9 × 9
+product on ``[filter state, input]``. Every array is preallocated and every operation writes into
+it with ``out=``: about 95 numpy calls a step.
 
-The peer runs on one thread: numpy's ufuncs have one, and OpenBLAS's threads make these thin
-products slower, not faster (``bench_peer.py`` sets ``OPENBLAS_NUM_THREADS=1`` before importing
-numpy).
+What else was tried, on the 2-vCPU EPYC (numpy 2.4, OpenBLAS): one derivative evaluation written
+as one ufunc per term (23 ufuncs on position/velocity row pairs) took 64 / 102 / 139 µs at
+N = 64 / 1024 / 4096 in float64 against 17 / 79 / 140 µs for the products (float32: 38 / 56 / 101
+against 9 / 38 / 85 µs). Cache-sized blocks of cars (256 to 2048) made N = 4096 slower than one
+block: the products and the per-call cost both favour long rows. OpenBLAS's second thread made the
+thin products 2-20× slower, so the peer runs on one thread (``bench_peer.py`` sets
+``OPENBLAS_NUM_THREADS=1`` before numpy starts). Smaller gains: ``np.dot`` instead of
+``np.matmul`` for the 2-D products (~1 µs a call at small N), ``np.matmul`` for the strided RK4
+combination (1.4× faster than ``np.dot``), two ufuncs for ``np.clip`` (whose Python wrapper costs
+~8 µs a call), and the observations written channel by channel and transposed in one copy (half
+the time of writing the rows' columns directly).
 
 Differences from ``BatchEnv`` that do not change the work of a step: all cars share one episode
-clock (they start together; a car that diverges is reset on the next call, as with the Rust's
-``NEXT_STEP`` autoreset, but its new episode ends with everyone else's), so the warm-up mask is one
-number per step, not one per car; and the stepper-motor angle metrics, constant in active mode, are
-computed when read.
+clock (they start together; a car that diverges starts again on the next call, which also steps
+it, where the Rust's ``NEXT_STEP`` autoreset returns its first observation; its new episode ends
+with everyone else's), so the warm-up mask is one number per step, not one per car; the metric
+accumulators are in the batch's dtype; and the stepper-motor angle metrics, constant in active
+mode, are computed when read.
 """
 
 from __future__ import annotations
@@ -109,9 +117,8 @@ METRIC_NAMES = (
 )
 
 # The inputs of every derivative evaluation, one row each: a constant 1 (for the offsets of the
-# non-smooth parts), the road, the clipped action, the 5 positions and the 5 velocities. The
-# internal order of the degrees of freedom puts the outputs' accelerations (body, pitch,
-# passenger) last, in the order of the observation.
+# non-smooth parts), the road, the clipped action, the 5 positions and the 5 velocities, in the
+# internal order DOF of the degrees of freedom.
 DOF = ("zuf", "zur", "zb", "th", "zp")
 INPUTS = ("one", "qf", "qr", "af", "ar", *DOF, *(f"v{d}" for d in DOF))
 NI = len(INPUTS)  # 15
@@ -265,27 +272,120 @@ def _beyond_stops(d: np.ndarray, out: np.ndarray) -> None:
     np.subtract(d, out, out=out)
 
 
-class _Block:
-    """The buffers and the step of one block of cars (columns ``lo:hi`` of the batch)."""
+class _Constants:
+    """The matrices and scalars of the step, in the batch's dtype."""
 
-    def __init__(self, n: int, dtype: np.dtype, k: _Constants) -> None:
-        self.n = n
-        self.k = k
+    def __init__(self, dtype: np.dtype) -> None:
+        ms, scales = passive_reference()
+        f = _Forms(C_COMP)
+        # the damper's linear part is the compression coefficient; the extension's extra
+        # (C_EXT − C_COMP)·max(V, 0), the tyre cap and the bump stops come from the rows 5..12
+        one, lim = f.e["one"], TRAVEL_LIMIT
+        w = np.vstack(
+            [
+                f.acc,
+                f.v_f,
+                f.v_r,
+                f.ft_f - STATIC_F * one,
+                f.ft_r - STATIC_R * one,
+                f.d_f - lim * one,
+                f.d_r - lim * one,
+                f.d_f + lim * one,
+                f.d_r + lim * one,
+            ]
+        )
+        s = _acc_of_strut_forces()
+        dc = C_EXT - C_COMP
+        # r = [max(V, 0) f, r; tyre excess f, r; max(d − d_lim, 0) f, r; min(d + d_lim, 0) f, r]
+        g = np.hstack([dc * s[:, 0:2], -s[:, 2:4], K_BS * s[:, 0:2], K_BS * s[:, 0:2]])
+        # the fifth evaluation: the 7 outputs (tyre forces before the cap), the divergence rows,
+        # and the observation's velocity channels already divided by their scales
+        inv = 1.0 / scales
+        thr = np.array([K_TF, K_TR, 1.0, 1.0]) * DIVERGENCE_LIMIT
+        w5 = np.vstack(
+            [
+                f.acc[2],
+                f.acc[3],
+                f.acc[4],
+                f.d_f,
+                f.d_r,
+                f.ft_f,
+                f.ft_r,
+                f.e["zp"] - f.rest,
+                f.e["zb"] - f.rest,
+                f.v_f * inv[5],
+                f.v_r * inv[6],
+                f.body_v_f * inv[7],
+                f.body_v_r * inv[8],
+            ]
+        )
+        # r = [max(V_f, 0), max(V_r, 0) (scaled as their rows), travel beyond the stops f, r] on
+        # the body and pitch accelerations
+        g5 = np.hstack([dc * s[2:4, 0:2] / inv[5:7], K_BS * s[2:4, 0:2]])
+        mult = np.array([RHO[0], RHO[1], RHO[2], RHO[3] / 2, RHO[3] / 2, RHO[4] / 2, RHO[4] / 2]) / ms
+        h = DT
+        f0 = N00 * SPEED
+        phi = math.exp(-2 * math.pi * f0 * h)
+        self.sigma = math.sqrt(math.pi * GQ * N0 * N0 * SPEED / (2 * f0))
+        self.innovation = self.sigma * math.sqrt(1 - phi * phi)
+        cast = np.dtype(dtype).type
+        self.w, self.g, self.w5, self.g5 = (m.astype(dtype) for m in (w, g, w5, g5))
+        self.neg_mult = (-mult).astype(dtype)
+        self.wk = wk_state_space(h).astype(dtype)
+        self.rk4_weights = (h / 6 * np.array([1.0, 2.0, 2.0, 1.0])).astype(dtype)
+        self.inv_scales = inv.astype(dtype)
+        self.divergence = thr.astype(dtype)[:, None]
+        self.caps = np.array([STATIC_F, STATIC_R], dtype)[:, None]
+        self.phi, self.h, self.half_h = cast(phi), cast(h), cast(0.5 * h)
+        self.mtvv_decay, self.mtvv_gain = cast(math.exp(-h / MTVV_TAU)), cast(h / MTVV_TAU)
+
+
+class NumpyHalfCars:
+    """N half cars of the default config stepped together in numpy (see the module docstring).
+
+    ``step`` returns the observations (N, 9) float32, rewards (N,) float32 and the terminated and
+    truncated flags (N,) bool in arrays it reuses: copy them to keep them past the next step.
+    ``duration`` and ``warmup`` (s) are ``sim.duration`` and ``sim.warmup``; ``roughness`` is
+    the road's G_q(n0) (m³; 0: a flat road).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        dtype: type = np.float64,
+        seed: int = 0,
+        *,
+        duration: float = 10.0,
+        warmup: float = 1.0,
+        roughness: float = GQ,
+    ) -> None:
+        if n < 1:
+            raise ValueError(f"n = {n}: at least one car")
+        dtype = np.dtype(dtype)
+        if dtype not in (np.float64, np.float32):
+            raise ValueError(f"dtype {dtype}: float64 or float32")
+        self.n, self.dtype = n, dtype
+        self.k = _Constants(dtype)
+        self.road_scale = math.sqrt(roughness / GQ)
+        self.episode_steps = max(1, round(duration / DT))
+        self.warmup_steps = round(warmup / DT)
+        self.rng = np.random.Generator(np.random.PCG64(seed))
+        # the four RK4 stages: stage s's inputs are z[s, :NI], its derivative z[s, X0 + 5 : ROWS];
+        # z[0] holds the state between steps
         z = np.zeros((4, ROWS, n), dtype)
         z[:, 0] = 1.0
-        # stage s's inputs are z[s, :NI], its derivative z[s, X0 + 5 : ROWS]
         self.z = z
         self.x = z[0, X0:NI]
         self.derivs = z[:, X0 + 5 : ROWS].reshape(4, 10 * n)
         assert np.shares_memory(self.derivs, z), "the four derivatives must be a view"
         self.dx = np.empty(10 * n, dtype)
-        self.y = np.empty((11, n), dtype)  # a stage's linear part: 5 accelerations, 6 non-smooth inputs
-        self.r = np.empty((6, n), dtype)  # the non-smooth parts
+        self.y = np.empty((13, n), dtype)  # a stage's linear part: 5 accelerations, 8 non-smooth inputs
+        self.r = np.empty((8, n), dtype)  # the non-smooth parts
         self.c = np.empty((5, n), dtype)
         self.out = np.empty((13, n), dtype)  # the outputs of the fifth evaluation (_Constants.w5)
         self.ysq = np.empty((7, n), dtype)
-        self.obs = np.empty((9, n), np.float32)
         self.j = np.empty(n, dtype)
+        self.xi = np.empty((2, n), dtype)
         self.t4 = np.empty((4, n), dtype)
         self.b4 = np.empty((4, n), bool)
         self.b2 = np.empty((2, n), bool)
@@ -313,19 +413,55 @@ class _Block:
         self.mtvv_max = np.zeros(n, dtype)
         self.fsq = np.zeros((2, n), dtype)  # Σ a_f², Σ a_r² (force = a · F_MAX)
         self.peak_a2 = np.zeros(n, dtype)
+        self.samples = 0
+        # the outputs, channel by channel before one transposing copy into the rows (half the time
+        # of writing the rows' columns from the channels directly)
+        self.obs_channels = np.empty((9, n), np.float32)
+        self.obs = np.zeros((n, 9), np.float32)
+        self.rewards = np.zeros(n, np.float32)
+        self.terminated = np.zeros(n, bool)
+        self.truncated = np.zeros(n, bool)
+        # the episode clock, shared by all cars; the cars that diverged on the last step (while
+        # some_pending), all of them after the last step of an episode (all_pending)
+        self.steps = 0
+        self.pending = np.zeros(n, bool)
+        self.some_pending = self.all_pending = False
 
-    def clear_metrics(self) -> None:
+    # -- episodes
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Every car at rest in static equilibrium on a road drawn from its stationary
+        distribution; clears the metrics. Returns the observations."""
+        if seed is not None:
+            self.rng = np.random.Generator(np.random.PCG64(seed))
         for a in (self.sum, self.sumsq, self.j_sum, self.aw, self.liftoff, self.stops, self.peaks):
             a.fill(0.0)
         for a in (self.mtvv_max, self.fsq, self.peak_a2):
             a.fill(0.0)
         self.tyre_max.fill(-np.inf)
+        self.samples = 0
+        return self._new_episodes()
 
-    def reset_cars(self, cars: slice | np.ndarray, q: np.ndarray) -> None:
-        """Starts a new episode for ``cars`` (a slice or a boolean mask) on the road ``q`` (2, k):
-        at rest in static equilibrium on it (``static_equilibrium``), the Wk filter empty."""
+    def _new_episodes(self) -> np.ndarray:
+        """Every car starts a new episode (the metrics go on accumulating, as the Rust's do over
+        autoresets); returns the observations."""
+        self._start(slice(None))
+        np.dot(self.k.w5, self.z[0, :NI], out=self.out)
+        # no accelerations yet (``reset_lane``); the rest from the state
+        self.obs[:, 0:3] = 0.0
+        np.multiply(self.out[3:5].T, self.k.inv_scales[3:5], out=self.obs[:, 3:5])
+        np.copyto(self.obs[:, 5:9], self.out[9:13].T, casting="same_kind")
+        self.pending.fill(False)
+        self.some_pending = self.all_pending = False
+        self.steps = 0
+        return self.obs
+
+    def _start(self, cars: slice | np.ndarray) -> None:
+        """Puts ``cars`` (a slice or a boolean mask) at rest in static equilibrium on a road drawn
+        from its stationary distribution (``static_equilibrium``), their Wk filter empty."""
         z0 = self.z[0]
-        qf, qr = q
+        k = len(range(self.n)[cars]) if isinstance(cars, slice) else int(cars.sum())
+        qf, qr = (self.k.sigma * self.road_scale) * self.rng.standard_normal((2, k))
         th = (qf - qr) / L
         zb = (B * qf + A * qr) / L
         for name, v in (("qf", qf), ("qr", qr), ("zuf", qf), ("zur", qr), ("zb", zb), ("th", th)):
@@ -335,56 +471,88 @@ class _Block:
         self.wk[:, :, cars] = 0.0
         self.mtvv_run[cars] = 0.0
 
-    def observe_reset(self, obs: np.ndarray) -> None:
-        """The observations after a reset: no accelerations yet (``reset_lane``), the rest from the
-        state."""
-        np.dot(self.k.w5, self.z[0, :NI], out=self.out)
-        obs[:, 0:3] = 0.0
-        np.multiply(self.out[3:5].T, self.k.inv_scales[3:5], out=obs[:, 3:5])
-        np.copyto(obs[:, 5:9], self.out[9:13].T, casting="same_kind")
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One control period of every car under ``actions`` (N, 2) in [−1, 1] (clipped; NaN and
+        ±inf rejected like the Rust's). Returns ``(obs, rewards, terminated, truncated)``.
 
-    def _derivative(self, s: int) -> None:
-        """Writes stage ``s``'s accelerations (rows ACC0:ROWS of its buffer) from its inputs."""
-        k, y, r = self.k, self.y, self.r
-        zs = self.z[s]
-        np.dot(k.w, zs[:NI], out=y)
-        # extra rebound damping on max(V, 0), and the tyre's excess over its static load
-        np.maximum(y[5:9], 0.0, out=r[0:4])
-        _beyond_stops(y[9:11], r[4:6])
-        np.dot(k.g, r, out=self.c)
-        np.add(y[0:5], self.c, out=zs[ACC0:ROWS])
+        After the step that truncates every episode, the next call starts new ones and returns
+        their first observations with reward 0 (``NEXT_STEP`` autoreset); a car that diverged
+        restarts at the next call, which steps it from its new start.
+        """
+        if actions.shape != (self.n, 2):
+            raise ValueError(f"actions of shape {actions.shape}: expected ({self.n}, 2)")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions must be finite")
+        if self.all_pending:
+            self._new_episodes()
+            self.rewards.fill(0.0)
+            self.terminated.fill(False)
+            self.truncated.fill(False)
+            return self.obs, self.rewards, self.terminated, self.truncated
+        if self.some_pending:
+            self._start(self.pending)
+        self.steps += 1
+        accumulate = self.steps > self.warmup_steps
+        self.samples += accumulate
+        self._physics(actions)
+        self._outputs(accumulate)
+        np.logical_not(self.within, out=self.terminated)
+        self.some_pending = bool(self.terminated.any())
+        if self.some_pending:
+            # a diverged car pays for the steps its episode had left, this one included
+            self.rewards[self.terminated] = -DIVERGED_COST * (self.episode_steps - self.steps + 1)
+            np.copyto(self.pending, self.terminated)
+        self.all_pending = self.steps >= self.episode_steps
+        if self.all_pending:
+            np.logical_not(self.terminated, out=self.truncated)
+        elif self.steps == 1:
+            self.truncated.fill(False)
+        return self.obs, self.rewards, self.terminated, self.truncated
 
-    def step(self, actions: np.ndarray, xi: np.ndarray, obs: np.ndarray, rewards: np.ndarray, accumulate: bool) -> None:
-        """One step of the block: ``actions`` (n, 2), the road's scaled innovations ``xi`` (2, n);
-        writes ``obs`` (n, 9), ``rewards`` (n,) and ``self.within`` (not diverged)."""
-        k, z = self.k, self.z
+    # -- the step
+
+    def _physics(self, actions: np.ndarray) -> None:
+        """The road and one RK4 step under ``actions``: the new state in ``z[0]``."""
+        k, z, x = self.k, self.z, self.x
         a = z[0, 3:5]
         np.maximum(actions.T, -1.0, out=a)
         np.minimum(a, 1.0, out=a)
         np.copyto(z[1:4, 3:5], a)
         # the road at the step's end (stage 4) and midpoint (stages 2, 3)
         q0, q1, qm = z[0, 1:3], z[3, 1:3], z[1, 1:3]
+        self.rng.standard_normal(out=self.xi, dtype=self.dtype)
+        np.multiply(self.xi, k.innovation * self.road_scale, out=self.xi)
         np.multiply(q0, k.phi, out=q1)
-        np.add(q1, xi, out=q1)
+        np.add(q1, self.xi, out=q1)
         np.add(q0, q1, out=qm)
         np.multiply(qm, 0.5, out=qm)
         np.copyto(z[2, 1:3], qm)
         # RK4: stage s's state is x + c_s · (stage s−1's derivative)
-        x = self.x
         self._derivative(0)
         for s, c in ((1, k.half_h), (2, k.half_h), (3, k.h)):
             zx = z[s, X0:NI]
             np.multiply(z[s - 1, X0 + 5 : ROWS], c, out=zx)
             np.add(zx, x, out=zx)
             self._derivative(s)
-        np.dot(k.rk4_weights, self.derivs, out=self.dx)
+        np.matmul(k.rk4_weights, self.derivs, out=self.dx)  # np.dot is 1.4× slower on this strided view
         np.add(x, self.dx.reshape(10, self.n), out=x)
         np.copyto(q0, q1)
-        self._outputs(obs, rewards, accumulate)
 
-    def _outputs(self, obs: np.ndarray, rewards: np.ndarray, accumulate: bool) -> None:
-        """The fifth evaluation at the new state, the cost, the observations, the termination
-        check, the Wk filter and the metric accumulators."""
+    def _derivative(self, s: int) -> None:
+        """Writes stage ``s``'s accelerations (rows ACC0:ROWS of its buffer) from its inputs."""
+        k, y, r = self.k, self.y, self.r
+        zs = self.z[s]
+        np.dot(k.w, zs[:NI], out=y)
+        # extra rebound damping on max(V, 0), the tyre's excess over its static load, and the
+        # travel beyond the stops: max(d − d_lim, 0) + min(d + d_lim, 0)
+        np.maximum(y[5:11], 0.0, out=r[0:6])
+        np.minimum(y[11:13], 0.0, out=r[6:8])
+        np.dot(k.g, r, out=self.c)
+        np.add(y[0:5], self.c, out=zs[ACC0:ROWS])
+
+    def _outputs(self, accumulate: bool) -> None:
+        """The fifth evaluation at the new state, the cost, the observations, the divergence test
+        (``self.within``), the Wk filter and the metric accumulators."""
         k, o, r = self.k, self.out, self.r
         np.dot(k.w5, self.z[0, :NI], out=o)
         np.maximum(o[9:11], 0.0, out=r[0:2])  # rows 9, 10 are V_f, V_r scaled by positive constants
@@ -399,14 +567,13 @@ class _Block:
         y = o[0:7]  # z̈_b, θ̈, z̈_p, d_f, d_r, f_tf, f_tr
         np.multiply(y, y, out=self.ysq)
         np.dot(k.neg_mult, self.ysq, out=self.j)  # −J
-        np.copyto(rewards, self.j, casting="same_kind")
+        np.copyto(self.rewards, self.j, casting="same_kind")
         np.isfinite(self.j, out=self.fin)
         np.logical_and(self.within, self.fin, out=self.within)
-        # channel by channel, then one transposing copy into the rows (half the time of writing
-        # the rows' columns from the channels directly)
-        np.multiply(o[0:5], k.inv_scales[0:5, None], out=self.obs[0:5])
-        np.copyto(self.obs[5:9], o[9:13], casting="same_kind")
-        np.copyto(obs, self.obs.T)
+        ch = self.obs_channels
+        np.multiply(o[0:5], k.inv_scales[0:5, None], out=ch[0:5])
+        np.copyto(ch[5:9], o[9:13], casting="same_kind")
+        np.copyto(self.obs, ch.T)
         # ISO 2631-1 Wk on the passenger acceleration
         src, dst = self.wk[self.cur], self.wk[1 - self.cur]
         np.copyto(src[8], o[2])
@@ -442,240 +609,60 @@ class _Block:
         np.maximum(self.a2[0], self.a2[1], out=self.t1)
         np.maximum(self.peak_a2, self.t1, out=self.peak_a2)
 
+    # -- reading
+
+    def state(self) -> np.ndarray:
+        """(N, 12): every car's ``[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur, q_f, q_r]``."""
+        return np.vstack([self.z[0, MODEL_ORDER], self.z[0, 1:3]]).T.astype(np.float64)
+
+    def set_state(self, x: np.ndarray) -> None:
+        """Sets every car's 10 mechanical states (N, 10), MODEL.md's order (for tests)."""
+        self.z[0, MODEL_ORDER] = x.T
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Per-car metrics (float64), ``BatchEnv::metrics``'s names and definitions."""
+        s = self.samples
+        inv = 1.0 / s if s > 0 else math.nan
+        mean = self.sum * inv
+        rms = np.sqrt(np.maximum(self.sumsq * inv - mean * mean, 0.0))
+        ones = np.ones(self.n)
+        angle = stepper_angle_deg(0.5 * (C_EXT + C_COMP))
+        m = dict(zip(METRIC_NAMES[:7], rms, strict=True))
+        m.update(
+            passenger_acc_weighted_rms=np.sqrt(self.aw[0] * inv),
+            tyre_liftoff_fraction=self.liftoff * inv,
+            J=self.j_sum * inv,
+            peak_force=F_MAX * np.sqrt(self.peak_a2),
+            front_force_rms=F_MAX * np.sqrt(self.fsq[0] * inv),
+            rear_force_rms=F_MAX * np.sqrt(self.fsq[1] * inv),
+            front_travel_mean=mean[3],
+            rear_travel_mean=mean[4],
+            front_stepper_angle_deg=angle * ones,
+            rear_stepper_angle_deg=angle * ones,
+            body_acc_peak=self.peaks[0],
+            pitch_acc_peak=self.peaks[1],
+            passenger_acc_peak=self.peaks[2],
+            front_travel_max=self.peaks[3],
+            rear_travel_max=self.peaks[4],
+            front_tyre_load_min_ratio=1.0 - self.tyre_max[0] / STATIC_F,
+            rear_tyre_load_min_ratio=1.0 - self.tyre_max[1] / STATIC_R,
+            passenger_vdv=(self.aw[1] * DT) ** 0.25,
+            passenger_mtvv=np.sqrt(self.mtvv_max),
+            bump_stop_fraction=self.stops * inv,
+            samples=s * ones,
+        )
+        return {name: np.asarray(m[name], np.float64) for name in METRIC_NAMES}
+
 
 def derivatives(x: np.ndarray, q: np.ndarray, actions: np.ndarray, dtype: type = np.float64) -> np.ndarray:
     """(N, 10): the time derivative of the mechanical states ``x`` (N, 10, MODEL.md's order) on the
     road ``q`` (N, 2) under ``actions`` (N, 2, clipped): one derivative evaluation of the step, for
     tests against a plain transcription of the equations."""
-    b = _Block(len(x), np.dtype(dtype), _Constants(np.dtype(dtype)))
-    z = b.z[0]
+    cars = NumpyHalfCars(len(x), dtype)
+    z = cars.z[0]
     z[MODEL_ORDER] = x.T
     z[1:3] = q.T
     z[3:5] = np.clip(actions.T, -1.0, 1.0)
-    b._derivative(0)
-    dx = np.vstack([z[MODEL_ORDER[5:]], z[[ACC0 + DOF.index(d) for d in ("zp", "zb", "th", "zuf", "zur")]]])
-    return dx.T.astype(np.float64)
-
-
-class _Constants:
-    """The matrices and scalars of the step, in the batch's dtype."""
-
-    def __init__(self, dtype: np.dtype) -> None:
-        ms, scales = passive_reference()
-        self.ms, self.scales = ms, scales
-        f = _Forms(C_COMP)
-        # the damper's linear part is the compression coefficient; the extension's extra
-        # (C_EXT − C_COMP)·max(V, 0), the bump stops and the tyre cap come from the rows 5..10
-        w = np.vstack(
-            [
-                f.acc,
-                f.v_f,
-                f.v_r,
-                f.ft_f - STATIC_F * f.e["one"],
-                f.ft_r - STATIC_R * f.e["one"],
-                f.d_f,
-                f.d_r,
-            ]
-        )
-        s = _acc_of_strut_forces()
-        dc = C_EXT - C_COMP
-        # r = [max(V_f, 0), max(V_r, 0), tyre excess f, r, travel beyond the stops f, r]
-        g = np.hstack([dc * s[:, 0:2], -s[:, 2:4], K_BS * s[:, 0:2]])
-        # the fifth evaluation: the 7 outputs (tyre forces before the cap), the divergence rows,
-        # and the observation's velocity channels already divided by their scales
-        inv = 1.0 / scales
-        thr = np.array([K_TF, K_TR, 1.0, 1.0]) * DIVERGENCE_LIMIT
-        w5 = np.vstack(
-            [
-                f.acc[2],
-                f.acc[3],
-                f.acc[4],
-                f.d_f,
-                f.d_r,
-                f.ft_f,
-                f.ft_r,
-                f.e["zp"] - f.rest,
-                f.e["zb"] - f.rest,
-                f.v_f * inv[5],
-                f.v_r * inv[6],
-                f.body_v_f * inv[7],
-                f.body_v_r * inv[8],
-            ]
-        )
-        g5 = np.hstack([dc * s[2:4, 0:2] / inv[5:7], K_BS * s[2:4, 0:2]])
-        mult = np.array([RHO[0], RHO[1], RHO[2], RHO[3] / 2, RHO[3] / 2, RHO[4] / 2, RHO[4] / 2]) / ms
-        h = DT
-        f0 = N00 * SPEED
-        phi = math.exp(-2 * math.pi * f0 * h)
-        self.sigma = math.sqrt(math.pi * GQ * N0 * N0 * SPEED / (2 * f0))
-        self.innovation = self.sigma * math.sqrt(1 - phi * phi)
-        cast = np.dtype(dtype).type
-        self.w, self.g, self.w5, self.g5 = (m.astype(dtype) for m in (w, g, w5, g5))
-        self.neg_mult = (-mult).astype(dtype)
-        self.wk = wk_state_space(h).astype(dtype)
-        self.rk4_weights = (h / 6 * np.array([1.0, 2.0, 2.0, 1.0])).astype(dtype)
-        self.inv_scales = inv.astype(dtype)
-        self.divergence = thr.astype(dtype)[:, None]
-        self.caps = np.array([STATIC_F, STATIC_R], dtype)[:, None]
-        self.phi, self.h, self.half_h = cast(phi), cast(h), cast(0.5 * h)
-        self.mtvv_decay, self.mtvv_gain = cast(math.exp(-h / MTVV_TAU)), cast(h / MTVV_TAU)
-
-
-class NumpyHalfCars:
-    """N half cars of the default config stepped together in numpy (see the module docstring).
-
-    ``step`` returns the observations (N, 9) float32, rewards (N,) float32 and the terminated and
-    truncated flags (N,) bool in arrays it reuses: copy them to keep them past the next step.
-    ``duration`` and ``warmup`` (s) are ``sim.duration`` and ``sim.warmup``; ``roughness`` is
-    the road's G_q(n0) (m³; 0: a flat road); ``block`` the cars per block (see the module
-    docstring).
-    """
-
-    #: cars per block (see the module docstring)
-    DEFAULT_BLOCK = 512
-
-    def __init__(
-        self,
-        n: int,
-        dtype: type = np.float64,
-        seed: int = 0,
-        *,
-        duration: float = 10.0,
-        warmup: float = 1.0,
-        roughness: float = GQ,
-        block: int = DEFAULT_BLOCK,
-    ) -> None:
-        if n < 1:
-            raise ValueError(f"n = {n}: at least one car")
-        self.n = n
-        self.dtype = np.dtype(dtype)
-        if self.dtype not in (np.float64, np.float32):
-            raise ValueError(f"dtype {self.dtype}: float64 or float32")
-        self.k = _Constants(self.dtype)
-        self.road_scale = math.sqrt(roughness / GQ)
-        self.episode_steps = max(1, round(duration / DT))
-        self.warmup_steps = round(warmup / DT)
-        self.rng = np.random.Generator(np.random.PCG64(seed))
-        bounds = list(range(0, n, block)) + [n]
-        self.slices = [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
-        self.blocks = [_Block(s.stop - s.start, self.dtype, self.k) for s in self.slices]
-        self.xi = np.empty((2, n), self.dtype)
-        self.obs = np.zeros((n, 9), np.float32)
-        self.rewards = np.zeros(n, np.float32)
-        self.terminated = np.zeros(n, bool)
-        self.truncated = np.zeros(n, bool)
-        self.pending = np.zeros(n, bool)
-        self.steps = 0
-        self.samples = 0
-
-    def _road_start(self, k: int) -> np.ndarray:
-        """k stationary draws of the two roads, (2, k)."""
-        return (self.k.sigma * self.road_scale) * self.rng.standard_normal((2, k))
-
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Every car at rest in static equilibrium on a road drawn from its stationary
-        distribution; clears the metrics. Returns the observations."""
-        if seed is not None:
-            self.rng = np.random.Generator(np.random.PCG64(seed))
-        for b in self.blocks:
-            b.clear_metrics()
-        self.samples = 0
-        return self._new_episodes()
-
-    def _new_episodes(self) -> np.ndarray:
-        """Every car starts a new episode (the metrics go on accumulating, as the Rust's do over
-        autoresets)."""
-        for b, s in zip(self.blocks, self.slices):
-            b.reset_cars(slice(None), self._road_start(b.n))
-            b.observe_reset(self.obs[s])
-        self.pending.fill(False)
-        self.steps = 0
-        return self.obs
-
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """One control period of every car under ``actions`` (N, 2) in [−1, 1] (clipped; NaN and
-        ±inf rejected like the Rust's). Returns ``(obs, rewards, terminated, truncated)``.
-
-        After the step that truncates every episode, the next call starts new ones and returns
-        their first observations with reward 0 (``NEXT_STEP`` autoreset); a car that diverged
-        restarts at the next call, which steps it from its new start.
-        """
-        if actions.shape != (self.n, 2):
-            raise ValueError(f"actions of shape {actions.shape}: expected ({self.n}, 2)")
-        if not np.isfinite(actions).all():
-            raise ValueError("actions must be finite")
-        if self.pending.all():
-            self._new_episodes()
-            self.rewards.fill(0.0)
-            self.terminated.fill(False)
-            self.truncated.fill(False)
-            return self.obs, self.rewards, self.terminated, self.truncated
-        if self.pending.any():
-            for b, s in zip(self.blocks, self.slices):
-                waiting = self.pending[s]
-                if waiting.any():
-                    b.reset_cars(waiting, self._road_start(int(waiting.sum())))
-        self.steps += 1
-        accumulate = self.steps > self.warmup_steps
-        self.samples += accumulate
-        self.rng.standard_normal(out=self.xi, dtype=self.dtype)
-        np.multiply(self.xi, self.k.innovation * self.road_scale, out=self.xi)
-        for b, s in zip(self.blocks, self.slices):
-            b.step(actions[s], self.xi[:, s], self.obs[s], self.rewards[s], accumulate)
-            np.logical_not(b.within, out=self.terminated[s])
-        if self.terminated.any():
-            # a diverged car pays for the steps its episode had left, this one included
-            self.rewards[self.terminated] = -DIVERGED_COST * (self.episode_steps - self.steps + 1)
-        np.copyto(self.pending, self.terminated)
-        if self.steps >= self.episode_steps:
-            np.logical_not(self.terminated, out=self.truncated)
-            self.pending.fill(True)
-        else:
-            self.truncated.fill(False)
-        return self.obs, self.rewards, self.terminated, self.truncated
-
-    def state(self) -> np.ndarray:
-        """(N, 12): every car's ``[z_p, z_b, θ, z_uf, z_ur, ż_p, ż_b, θ̇, ż_uf, ż_ur, q_f, q_r]``."""
-        return np.hstack([np.vstack([b.z[0, MODEL_ORDER], b.z[0, 1:3]]) for b in self.blocks]).T.astype(np.float64)
-
-    def set_state(self, x: np.ndarray) -> None:
-        """Sets every car's 10 mechanical states (N, 10), MODEL.md's order (for tests)."""
-        for b, s in zip(self.blocks, self.slices):
-            b.z[0, MODEL_ORDER] = x[s].T
-
-    def metrics(self) -> dict[str, np.ndarray]:
-        """Per-car metrics, ``BatchEnv::metrics``'s names and definitions."""
-        s = self.samples
-        inv = 1.0 / s if s > 0 else math.nan
-        cat = lambda f: np.concatenate([f(b) for b in self.blocks], axis=-1)  # noqa: E731
-        total, total_sq = cat(lambda b: b.sum), cat(lambda b: b.sumsq)
-        mean = total * inv
-        rms = np.sqrt(np.maximum(total_sq * inv - mean * mean, 0.0))
-        aw, peaks, tyre_max = cat(lambda b: b.aw), cat(lambda b: b.peaks), cat(lambda b: b.tyre_max)
-        angle = stepper_angle_deg(0.5 * (C_EXT + C_COMP))
-        ones = np.ones(self.n)
-        m = dict(zip(METRIC_NAMES[:7], rms))
-        m.update(
-            passenger_acc_weighted_rms=np.sqrt(aw[0] * inv),
-            tyre_liftoff_fraction=cat(lambda b: b.liftoff) * inv,
-            J=cat(lambda b: b.j_sum) * inv,
-            peak_force=F_MAX * np.sqrt(cat(lambda b: b.peak_a2)),
-            front_force_rms=F_MAX * np.sqrt(cat(lambda b: b.fsq[0]) * inv),
-            rear_force_rms=F_MAX * np.sqrt(cat(lambda b: b.fsq[1]) * inv),
-            front_travel_mean=mean[3],
-            rear_travel_mean=mean[4],
-            front_stepper_angle_deg=angle * ones,
-            rear_stepper_angle_deg=angle * ones,
-            body_acc_peak=peaks[0],
-            pitch_acc_peak=peaks[1],
-            passenger_acc_peak=peaks[2],
-            front_travel_max=peaks[3],
-            rear_travel_max=peaks[4],
-            front_tyre_load_min_ratio=1.0 - tyre_max[0] / STATIC_F,
-            rear_tyre_load_min_ratio=1.0 - tyre_max[1] / STATIC_R,
-            passenger_vdv=(aw[1] * DT) ** 0.25,
-            passenger_mtvv=np.sqrt(cat(lambda b: b.mtvv_max)),
-            bump_stop_fraction=cat(lambda b: b.stops) * inv,
-            samples=s * ones,
-        )
-        return {name: m[name] for name in METRIC_NAMES}
+    cars._derivative(0)
+    acc = z[[ACC0 + DOF.index(d) for d in ("zp", "zb", "th", "zuf", "zur")]]
+    return np.vstack([z[MODEL_ORDER[5:]], acc]).T.astype(np.float64)

@@ -123,7 +123,7 @@ def test_passive_statistics_match_the_rust_env(dtype: type, rust_passive: dict[s
     env = peer.NumpyHalfCars(CARS, dtype, seed=11, duration=DURATION)
     env.reset()
     a = np.zeros((CARS, 2), np.float32)
-    for i in range(env.episode_steps):
+    for _ in range(env.episode_steps):
         obs, rew, term, trunc = env.step(a)
         assert not term.any()
     assert trunc.all()

@@ -13,8 +13,9 @@ timed the same way. The peer accumulates its metrics from the first step (``warm
 Rust step does that work in its warm-up too (masked).
 
 numpy runs on one thread here: the script sets ``OPENBLAS_NUM_THREADS=1`` (unless it is set) before
-numpy starts, since OpenBLAS's two threads made the peer's thin matrix products 2-20× slower on the
-2-vCPU EPYC. The Rust env steps N > 256 cars on both cores, as it does for its users.
+numpy starts, since OpenBLAS's two threads made the peer's step 8× (float64) and 4× (float32)
+slower at N = 4096 on the 2-vCPU EPYC (the thin products hand more work over than they share). The
+Rust env steps N > 256 cars on both cores, as it does for its users.
 """
 
 from __future__ import annotations
@@ -99,13 +100,13 @@ def check_binary(binary: str, precisions: list[str]) -> None:
             )
 
 
-def bench_rust(binary: str, cars: list[int], seconds: float, precision: str) -> dict[int, dict[str, float]]:
-    """bench-ipc's ``local`` rows (one round: the remote rows it also measures are not used)."""
-    cmd = [binary, "bench-ipc", "--json", "--rounds", "1", "--seconds", str(seconds)]
-    cmd += ["--cars", ",".join(map(str, cars)), *precision_args(precision)]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600).stdout
-    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    return {int(r["cars"]): r for r in rows if r["env"] == "local"}
+def bench_rust(binary: str, n: int, seconds: float, precision: str) -> dict[str, float]:
+    """bench-ipc's ``local`` row for ``n`` cars (one round: the remote rows it also measures are
+    not used)."""
+    cmd = [binary, "bench-ipc", "--json", "--rounds", "1", "--seconds", str(seconds), "--cars", str(n)]
+    out = subprocess.run([*cmd, *precision_args(precision)], capture_output=True, text=True, check=True, timeout=600)
+    rows = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    return next(r for r in rows if r["env"] == "local")
 
 
 def cpu_model() -> str:
@@ -136,9 +137,11 @@ def main() -> None:
     check_binary(binary, precisions)
     rows = []
     for p in precisions:
-        rust = bench_rust(binary, cars, args.seconds, p)
         for n in cars:
-            rows.append((n, p, bench_numpy(n, DTYPES[p], args.seconds), rust[n]))
+            # each ratio's two sides back to back, so that a change of the machine's load between
+            # rows moves both
+            rust = bench_rust(binary, n, args.seconds, p)
+            rows.append((n, p, bench_numpy(n, DTYPES[p], args.seconds), rust))
     blas = os.environ["OPENBLAS_NUM_THREADS"]
     print(
         f"\nMachine: {cpu_model()}, {os.cpu_count()} CPUs; Python {platform.python_version()}, numpy {np.__version__} "

@@ -41,8 +41,8 @@ as one ufunc per term (23 ufuncs on position/velocity row pairs) took 64 / 102 /
 N = 64 / 1024 / 4096 in float64 against 17 / 79 / 140 µs for the products (float32: 38 / 56 / 101
 against 9 / 38 / 85 µs). Cache-sized blocks of cars (256 to 2048) made N = 4096 slower than one
 block: the products and the per-call cost both favour long rows. OpenBLAS's second thread made the
-thin products 2-20× slower, so the peer runs on one thread (``bench_peer.py`` sets
-``OPENBLAS_NUM_THREADS=1`` before numpy starts). Smaller gains: ``np.dot`` instead of
+whole step 8× (float64) and 4× (float32) slower at N = 4096, so the peer runs on one thread
+(``bench_peer.py`` sets ``OPENBLAS_NUM_THREADS=1`` before numpy starts). Smaller gains: ``np.dot`` instead of
 ``np.matmul`` for the 2-D products (~1 µs a call at small N), ``np.matmul`` for the strided RK4
 combination (1.4× faster than ``np.dot``), two ufuncs for ``np.clip`` (whose Python wrapper costs
 ~8 µs a call), and the observations written channel by channel and transposed in one copy (half

@@ -1,6 +1,6 @@
 //! End-to-end tests against the real `halfcar-env serve` process: concurrent clients, a killed
 //! client, a killed server, every kind of bad input, `simulate --env ipc:NAME`, `step_view`, an idle
-//! server and a smoke run of `bench-ipc`.
+//! server and smoke runs of `bench-ipc`, default and configured.
 //! Each test runs its own server under a unique name.
 
 use halfcar_env::{BatchEnv, Config};
@@ -10,7 +10,12 @@ use halfcar_tests::{
     Proc, ServerProc,
 };
 use std::process::{Command, Stdio};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
+
+/// Held by each test that runs `bench-ipc`: its `xcore` and `raw` rows pin threads and spin in
+/// lockstep on both CPUs, and a second benchmark beside them starves them (6 round trips of 8 ms).
+static BENCH_IPC: Mutex<()> = Mutex::new(());
 
 fn opts() -> RemoteEnvOptions {
     RemoteEnvOptions { timeout: Duration::from_secs(30), ..Default::default() }
@@ -273,6 +278,7 @@ fn simulate_over_ipc_prints_what_the_local_run_prints() {
 fn bench_ipc_measures_every_row() {
     // a smoke run of the benchmark (a few hundred ms per row): every row is there, with positive
     // latencies and more than a handful of steps
+    let _one_at_a_time = BENCH_IPC.lock().unwrap_or_else(|e| e.into_inner());
     let o = Command::new(env_bin())
         .args(["bench-ipc", "--cars", "1,8", "--seconds", "0.3", "--rounds", "1", "--json"])
         .output()
@@ -298,6 +304,40 @@ fn bench_ipc_measures_every_row() {
         let (med, p99) = (r["median_us"].as_f64().unwrap(), r["p99_us"].as_f64().unwrap());
         assert!(med > 0.0 && p99 >= med && r["steps"].as_u64().unwrap() > 10, "{r}");
     }
+}
+
+/// `bench-ipc --json` at N = 8 with `extra` arguments: the median step latency (µs) of the rows
+/// `local` and `ipc`.
+fn bench_ipc_medians(extra: &[&str]) -> (f64, f64) {
+    let o = Command::new(env_bin())
+        .args(["bench-ipc", "--cars", "8", "--seconds", "0.2", "--rounds", "1", "--json"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let median = |env: &str| rows.iter().find(|r| r["env"] == env).unwrap()["median_us"].as_f64().unwrap();
+    (median("local"), median("ipc"))
+}
+
+#[test]
+fn bench_ipc_measures_the_configured_env() {
+    // 1000 physics steps per control step: both the local and the served env get slower by far
+    // more than any noise (≈ 400× and ≈ 25× here)
+    let _one_at_a_time = BENCH_IPC.lock().unwrap_or_else(|e| e.into_inner());
+    let (local, ipc) = bench_ipc_medians(&[]);
+    let (local_1000, ipc_1000) = bench_ipc_medians(&["--set", "sim.substeps=1000"]);
+    assert!(local_1000 > 5.0 * local && ipc_1000 > 5.0 * ipc, "{local} → {local_1000}, {ipc} → {ipc_1000} µs");
+    // a key the config does not have stops it before any server starts, naming the key
+    let o = Command::new(env_bin()).args(["bench-ipc", "--cars", "1", "--set", "sim.nope=1"]).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("nope") && !err.contains("serve: stopped"), "{err}");
 }
 
 fn cpu_ticks(pid: u32) -> u64 {

@@ -34,7 +34,7 @@ the accelerations. Each RK4 stage writes its state and derivative into adjacent 
 the next 10 rows), so that a stage's input is two in-place operations and the RK4 combination one
 product over a view of the four stages' derivatives. The Wk cascade (four biquads) is one 9 × 9
 product on ``[filter state, input]``. Every array is preallocated and every operation writes into
-it with ``out=``: about 95 numpy calls a step.
+it with ``out=``: 87 numpy calls a step.
 
 What else was tried, on the 2-vCPU EPYC (numpy 2.4, OpenBLAS): one derivative evaluation written
 as one ufunc per term (23 ufuncs on position/velocity row pairs) took 64 / 102 / 139 µs at
@@ -392,6 +392,7 @@ class NumpyHalfCars:
         self.t1 = np.empty(n, dtype)
         self.b1 = np.empty(n, bool)
         self.fin = np.empty(n, bool)
+        self.finite_actions = np.empty((n, 2), bool)
         self.within = np.empty(n, bool)
         self.a2 = np.empty((2, n), dtype)
         self.p2 = np.empty((2, n), dtype)
@@ -481,7 +482,8 @@ class NumpyHalfCars:
         """
         if actions.shape != (self.n, 2):
             raise ValueError(f"actions of shape {actions.shape}: expected ({self.n}, 2)")
-        if not np.isfinite(actions).all():
+        np.isfinite(actions, out=self.finite_actions)
+        if not self.finite_actions.all():
             raise ValueError("actions must be finite")
         if self.all_pending:
             self._new_episodes()

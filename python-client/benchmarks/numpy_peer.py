@@ -625,8 +625,9 @@ class NumpyHalfCars:
         """Per-car metrics (float64), ``BatchEnv::metrics``'s names and definitions."""
         s = self.samples
         inv = 1.0 / s if s > 0 else math.nan
-        mean = self.sum * inv
-        rms = np.sqrt(np.maximum(self.sumsq * inv - mean * mean, 0.0))
+        # in float64 whatever the batch's dtype: Σy²/s − mean² cancels
+        mean = self.sum.astype(np.float64) * inv
+        rms = np.sqrt(np.maximum(self.sumsq.astype(np.float64) * inv - mean * mean, 0.0))
         ones = np.ones(self.n)
         angle = stepper_angle_deg(0.5 * (C_EXT + C_COMP))
         m = dict(zip(METRIC_NAMES[:7], rms, strict=True))

@@ -7,7 +7,7 @@ in float64 and float32. Prints a Markdown table with the ratios Rust / numpy.
 
 The Rust rows are ``halfcar-env bench-ipc --json`` 's ``local`` rows (a ``BatchEnv`` stepped
 in-process, all-zero actions, 200 ms of warm-up, then ``--seconds`` of steps; median and p99 of the
-step latency, car-steps/s = cars × steps / elapsed), with ``--set sim.precision=f32`` for float32:
+step latency, car-steps/s = cars × steps / elapsed), with ``--set sim.precision=f64|f32``:
 a binary without that key makes the script stop before measuring anything. The numpy rows are
 timed the same way. The peer accumulates its metrics from the first step (``warmup=0``), since the
 Rust step does that work in its warm-up too (masked).
@@ -81,8 +81,8 @@ def bench_numpy(n: int, dtype: type, seconds: float) -> dict[str, float]:
 
 
 def precision_args(precision: str) -> list[str]:
-    """The config option of a precision: none for f64 (the default), the key for f32."""
-    return [] if precision == "f64" else ["--set", f"sim.precision={precision}"]
+    """The config option of a precision, given for both (the env's default is f32)."""
+    return ["--set", f"sim.precision={precision}"]
 
 
 def check_binary(binary: str, precisions: list[str]) -> None:

@@ -53,6 +53,8 @@
 //!   profiles, the transient metrics; divergence measured from the road under the car.
 //! * v2: the terminating step of a diverged car pays [`DIVERGED_COST`] per control period left
 //!   (before: its own, often non-finite, −J).
+//! * v3: `sim.precision` (f32 by default, f64 for reference runs): the kernel generic over its
+//!   float type ([`crate::real`]); f64 computes what v2 computed, bit for bit.
 
 // Index loops over structure-of-arrays lanes are the vectorised form; iterator rewrites would not be clearer.
 #![allow(clippy::needless_range_loop)]
@@ -612,8 +614,10 @@ pub struct BatchEnv {
     inner: Inner,
 }
 
-/// The batch in its precision.
+/// The batch in its precision (one per env, moved only when the env is: the variants' sizes differ
+/// by their kernel constants, which is no reason for an indirection).
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)]
 enum Inner {
     F64(Batch<f64>),
     F32(Batch<f32>),

@@ -8,6 +8,9 @@ use halfcar_env::params::{ControlMode, ObservationPreset, Precision, RearRoad, V
 use halfcar_env::{BatchEnv, Config};
 use halfcar_protocol::{Metrics, StepBuffers, VecEnv};
 
+/// A controller of one car: its observation to its action.
+type Policy<'a> = &'a dyn Fn(&[f32]) -> [f32; 2];
+
 /// One episode of `n` cars from `seed`, each acting on its own observation by `policy`.
 fn run(c: &Config, n: usize, seed: u64, policy: &dyn Fn(&[f32]) -> [f32; 2]) -> Metrics {
     let mut env = BatchEnv::new(c.clone(), n).unwrap();
@@ -54,9 +57,9 @@ fn f32_gives_f64s_figures_to_a_tenth_of_a_percent_on_the_same_roads() {
     let zero = |_: &[f32]| [0.0f32, 0.0];
     let mut semi = Config::default();
     semi.control.mode = ControlMode::SemiActive;
-    let mut delayed = Config::delayed_road();
-    delayed.road.rear = RearRoad::Delayed;
-    let cases: [(&str, Config, &dyn Fn(&[f32]) -> [f32; 2]); 4] = [
+    let delayed = Config::delayed_road();
+    assert_eq!(delayed.road.rear, RearRoad::Delayed);
+    let cases: [(&str, Config, Policy); 4] = [
         ("passive, default car and road", Config::default(), &zero),
         ("active skyhook, default", Config::default(), &skyhook),
         ("semi-active skyhook", semi, &skyhook),
@@ -91,8 +94,7 @@ fn the_undamped_car_conserves_energy_in_f32() {
     // between steps, so their energy error grows like a random walk: ~√5000 · 1e-7 ≈ 1e-5, well
     // under RK4's. The bound stays f64's 1e-4; the test also shows it is f32 rounding, not a
     // systematic drift, by checking the f32 run stays within 1e-4 of the f64 one throughout.
-    let mut v = VehicleParams::default();
-    v.seat_damping = 0.0;
+    let v = VehicleParams { seat_damping: 0.0, ..Default::default() };
     let p64 = Plant::new(&v);
     let p32: Plant<f32> = p64.to();
     let none = StrutInput::<f64>::default();

@@ -168,8 +168,8 @@ fn zeros<R: Real>() -> L<R> {
     [R::zero(); LANES]
 }
 
-/// Per-tile state, structure of arrays over `LANES` cars, in precision `R` (the mechanical state,
-/// the road, the Wk filter's state, the outputs and the extremes) and f64 (the sums).
+/// Per-tile state, structure of arrays over `LANES` cars, in precision `R`, with f64 totals of the
+/// metric sums in f32 ([`Lanes`]).
 #[derive(Clone, Debug)]
 struct Tile<R> {
     x: [L<R>; 10],
@@ -190,9 +190,9 @@ struct Tile<R> {
     totals: Option<Box<Sums<f64>>>,
     unflushed: u32,
     peak: L<R>,
-    // transient metrics (MODEL.md §10): peak |body, pitch, passenger acceleration|, max |travel|
-    // front/rear, max dynamic tyre force front/rear, Σ a_w⁴, MTVV's running mean square (from
-    // the episode start) and its maximum, physics steps beyond a travel limit
+    // transient metrics (MODEL.md §10; their sums, Σ a_w⁴ and the steps beyond a travel limit, are
+    // in `sums`): peak |body, pitch, passenger acceleration|, max |travel| front/rear, max dynamic
+    // tyre force front/rear, MTVV's running mean square (from the episode start) and its maximum
     acc_peak: [L<R>; 3],
     travel_max: [L<R>; 2],
     tyre_max: [L<R>; 2],
@@ -854,6 +854,8 @@ impl<R: Lanes> Batch<R> {
         let k = self.d.kernel;
         let mut block: ObsBlock = [[0.0; LANES]; 12];
         for (ti, t) in self.tiles.iter_mut().enumerate() {
+            // the f32 sums' blocks start here (`Lanes::flush`)
+            t.unflushed = 0;
             for l in 0..LANES {
                 let car = ti * LANES + l;
                 t.rng[l] = rng::stream_state(seed, stream_of(car));
@@ -1105,12 +1107,13 @@ trait Lanes: Real {
     fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T;
     /// The tile sums in blocks flushed to f64 totals.
     fn blocked() -> bool;
-    /// Called after every physics step of a tile: adds a full block to the totals.
+    /// Called after every physics step of a tile: adds a full block to the totals. The blocks
+    /// start at the tile's reset and end every `FLUSH` steps whatever else is called (reading the
+    /// metrics does not flush), so that the sums' rounding depends on the seed and the actions
+    /// alone.
     fn flush(t: &mut Tile<Self>);
-    /// Adds the tile's block to its totals now (before reading them).
-    fn flush_now(t: &mut Tile<Self>);
-    /// The tile's sums over each lane's episode so far, in f64 (after [`Self::flush_now`]).
-    fn totals(t: &Tile<Self>) -> &Sums<f64>;
+    /// The tile's sums over each lane's episode so far, in f64: the totals plus the open block.
+    fn totals(t: &Tile<Self>) -> std::borrow::Cow<'_, Sums<f64>>;
 }
 
 /// A thread-local `Held` block of precision `$t`.
@@ -1145,9 +1148,8 @@ impl Lanes for f64 {
     }
     #[inline(always)]
     fn flush(_: &mut Tile<Self>) {}
-    fn flush_now(_: &mut Tile<Self>) {}
-    fn totals(t: &Tile<Self>) -> &Sums<f64> {
-        &t.sums
+    fn totals(t: &Tile<Self>) -> std::borrow::Cow<'_, Sums<f64>> {
+        std::borrow::Cow::Borrowed(&t.sums)
     }
 }
 
@@ -1162,21 +1164,25 @@ impl Lanes for f32 {
     fn flush(t: &mut Tile<Self>) {
         t.unflushed += 1;
         if t.unflushed >= FLUSH {
-            Self::flush_now(t);
+            let totals = t.totals.as_mut().expect("an f32 tile has totals");
+            for (tot, part) in totals.arrays_mut().zip(t.sums.arrays_mut()) {
+                for l in 0..LANES {
+                    tot[l] += part[l] as f64;
+                    part[l] = 0.0;
+                }
+            }
+            t.unflushed = 0;
         }
     }
-    fn flush_now(t: &mut Tile<Self>) {
-        let totals = t.totals.as_mut().expect("an f32 tile has totals");
-        for (tot, part) in totals.arrays_mut().zip(t.sums.arrays_mut()) {
+    fn totals(t: &Tile<Self>) -> std::borrow::Cow<'_, Sums<f64>> {
+        let mut sums = t.totals.as_deref().expect("an f32 tile has totals").clone();
+        let mut open = t.sums.clone();
+        for (tot, part) in sums.arrays_mut().zip(open.arrays_mut()) {
             for l in 0..LANES {
                 tot[l] += part[l] as f64;
-                part[l] = 0.0;
             }
         }
-        t.unflushed = 0;
-    }
-    fn totals(t: &Tile<Self>) -> &Sums<f64> {
-        t.totals.as_deref().expect("an f32 tile has totals")
+        std::borrow::Cow::Owned(sums)
     }
 }
 
@@ -1390,12 +1396,10 @@ impl<R: Lanes> Batch<R> {
         let (static_f, static_r) = (self.d.kernel.static_f.wide(), self.d.kernel.static_r.wide());
         let names: Vec<String> = METRIC_NAMES.iter().map(|s| s.to_string()).collect();
         let mut values = Vec::with_capacity(n * names.len());
-        for t in &mut self.tiles {
-            R::flush_now(t);
-        }
+        let totals: Vec<_> = self.tiles.iter().map(R::totals).collect();
         for car in 0..n {
             let (t, l) = (&self.tiles[car / LANES], car % LANES);
-            let sums = R::totals(t);
+            let sums = &totals[car / LANES];
             let s = sums.samples[l];
             let inv = if s > 0.0 { 1.0 / s } else { f64::NAN };
             // extremes and doses of no sample are NaN, as every mean is

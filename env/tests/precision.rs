@@ -155,3 +155,33 @@ fn precision_is_a_config_key_with_a_clear_error() {
     let e = Config::load(None, &["sim.precision=\"double\"".into()]).unwrap_err().to_string();
     assert!(e.contains("sim.precision"), "{e}");
 }
+
+#[test]
+fn reading_the_metrics_or_reusing_the_env_does_not_change_the_f32_sums() {
+    // the f32 sums are added to f64 in blocks that start at the reset: neither a metrics call
+    // mid-episode nor an env that ran before its reset may move them (bit-identical sums)
+    let mut c = Config::default();
+    assert_eq!(c.sim.precision, Precision::F32);
+    c.sim.duration = 1.0;
+    c.sim.warmup = 0.1;
+    let n = 70;
+    let run = |env: &mut BatchEnv, seed: u64, steps: usize, peek: bool| -> Vec<u64> {
+        let mut obs = vec![0.0f32; n * env.spec().obs_dim];
+        let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+        env.reset(seed, &mut obs).unwrap();
+        let act: Vec<f32> = (0..2 * n).map(|k| ((k % 5) as f32 - 2.0) / 2.0).collect();
+        for s in 0..steps {
+            env.step(&act, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+                .unwrap();
+            if peek && s % 37 == 0 {
+                env.metrics().unwrap();
+            }
+        }
+        env.metrics().unwrap().values.iter().map(|v| v.to_bits()).collect()
+    };
+    let fresh = run(&mut BatchEnv::new(c.clone(), n).unwrap(), 3, 1000, false);
+    assert_eq!(fresh, run(&mut BatchEnv::new(c.clone(), n).unwrap(), 3, 1000, true), "metrics read mid-episode");
+    let mut used = BatchEnv::new(c, n).unwrap();
+    run(&mut used, 9, 333, false);
+    assert_eq!(fresh, run(&mut used, 3, 1000, false), "an env reset after 333 steps of another seed");
+}

@@ -359,9 +359,20 @@ fn advance_road<R: Real>(
             rows[l] = t.steps[l].min(k.last as u32 - 1);
         }
     }
+    // the common case: every lane of the tile on the same row (cars that started together and
+    // none reset since), so each table is read once and broadcast instead of gathered per lane
+    // (the same values: bit for bit either way)
+    let common = (k.det || k.profile) && rows[..lanes].iter().all(|&r| r == rows[0]);
+    if common {
+        rows = [rows[0]; LANES];
+    }
     if k.profile {
-        for l in 0..lanes {
-            mom[l] = R::of(c.moment[rows[l] as usize]);
+        if common {
+            *mom = [R::of(c.moment[rows[0] as usize]); LANES];
+        } else {
+            for l in 0..lanes {
+                mom[l] = R::of(c.moment[rows[l] as usize]);
+            }
         }
     }
     let row = |_: &Tile<R>, l: usize| rows[l] as usize;
@@ -377,7 +388,13 @@ fn advance_road<R: Real>(
             let newest = (pos + s + 1) % k.hist_len;
             let prev = (pos + s) % k.hist_len;
             let mut horizon = zeros::<R>();
-            if k.profile {
+            if k.profile && common {
+                let (phi, inn) = c.ar[rows[0] as usize];
+                let (phi, inn) = (R::of(phi), R::of(inn));
+                for l in 0..lanes {
+                    horizon[l] = phi.mul_add(t.hist[prev][l], inn * n1[l]);
+                }
+            } else if k.profile {
                 for l in 0..lanes {
                     let (phi, inn) = c.ar[row(t, l)];
                     horizon[l] = R::of(phi).mul_add(t.hist[prev][l], R::of(inn) * n1[l]);
@@ -391,7 +408,18 @@ fn advance_road<R: Real>(
             let hl = k.hist_len;
             let front = (newest + hl - k.lead) % hl;
             qf1 = t.hist[front];
-            if k.profile {
+            if k.profile && common {
+                // every lane's rear wheel at the same lag: two history rows
+                let (lag, frac) = c.lag[rows[0] as usize + 1];
+                let frac = R::of(frac);
+                let a = front + hl - lag;
+                let a = if a >= hl { a - hl } else { a };
+                let b = if a == 0 { hl - 1 } else { a - 1 };
+                let (ha, hb) = (&t.hist[a], &t.hist[b]);
+                for l in 0..lanes {
+                    qr1[l] = (R::one() - frac) * ha[l] + frac * hb[l];
+                }
+            } else if k.profile {
                 // each lane's rear wheel where the course puts it after this step
                 for l in 0..lanes {
                     let (lag, frac) = c.lag[row(t, l) + 1];
@@ -412,6 +440,13 @@ fn advance_road<R: Real>(
                     qr1[l] = (R::one() - frac) * a[l] + frac * b[l];
                 }
             }
+        } else if k.profile && common {
+            let (phi, inn) = c.ar[rows[0] as usize];
+            let (phi, inn) = (R::of(phi), R::of(inn));
+            for l in 0..lanes {
+                qf1[l] = phi.mul_add(t.qf[l], inn * n1[l]);
+                qr1[l] = phi.mul_add(t.qr[l], inn * n2[l]);
+            }
         } else if k.profile {
             for l in 0..lanes {
                 let (phi, inn) = c.ar[row(t, l)];
@@ -426,7 +461,14 @@ fn advance_road<R: Real>(
             }
         }
     }
-    if k.det {
+    if k.det && common {
+        let i = rows[0] as usize + 1;
+        let (df, dr) = (R::of(c.det_f[i]), R::of(c.det_r[i]));
+        for l in 0..lanes {
+            qf1[l] += df;
+            qr1[l] += dr;
+        }
+    } else if k.det {
         for l in 0..lanes {
             let i = row(t, l) + 1;
             qf1[l] += R::of(c.det_f[i]);

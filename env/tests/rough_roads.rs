@@ -579,3 +579,56 @@ fn the_readme_example_roads_load_and_run() {
     }
     assert!(seen >= 4, "{seen} example configs in {}", dir.display());
 }
+
+#[test]
+fn cars_on_different_rows_of_a_course_step_as_if_alone() {
+    // The kernel reads a course's tables once per tile when every lane is on the same row (cars
+    // that started together) and per lane otherwise. Car 0 is thrown off the road (a 1 MN
+    // actuator pumping) and restarts early, so the tile's lanes sit on different rows from then
+    // on; the other cars must step exactly as in a batch where nobody diverged, on a delayed
+    // random road under a speed profile plus an event (every per-row table: AR step, rear lag,
+    // pitch moment, the deterministic part).
+    for p in PRECISIONS {
+        let mut c = config(
+            r#"[control]
+            max_force = 1000000.0
+            [sim]
+            duration = 3.0
+            warmup = 0.0
+            [road]
+            rear = "delayed"
+            speed_profile = [[0.0, 20.0], [1.0, 20.0], [3.0, 8.0]]
+            [[road.events]]
+            kind = "bump"
+            at = 30.0
+            height = 0.03
+            length = 0.4"#,
+        );
+        c.sim.precision = p;
+        let n = 6;
+        let run = |pump: bool| {
+            let mut env = BatchEnv::new(c.clone(), n).unwrap();
+            let mut obs = vec![0.0f32; n * env.spec().obs_dim];
+            env.reset(21, &mut obs).unwrap();
+            let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+            let (mut states, mut diverged) = (vec![], false);
+            for k in 0..2500 {
+                let mut a = vec![0.0f32; 2 * n];
+                if pump && !diverged {
+                    let v = if (k / 300) % 2 == 0 { 1.0 } else { -1.0 };
+                    a[0] = v;
+                    a[1] = v;
+                }
+                env.step(&a, StepBuffers { obs: &mut obs, rewards: &mut r, terminated: &mut te, truncated: &mut tr })
+                    .unwrap();
+                diverged |= te[0] == 1;
+                states.push((1..n).map(|i| env.state(i)).collect::<Vec<_>>());
+            }
+            (states, diverged)
+        };
+        let (quiet, none) = run(false);
+        let (pumped, thrown) = run(true);
+        assert!(!none && thrown, "{p:?}: car 0 must diverge (and restart) only when pumped");
+        assert_eq!(quiet, pumped, "{p:?}: the other cars' states");
+    }
+}

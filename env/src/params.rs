@@ -986,7 +986,7 @@ impl Config {
             &format!("between 0 and sim.duration ({} s)", s.duration),
         )?;
         // the batched kernel counts an episode's physics steps (and one control period past its
-        // end) in 32 bits, as wide as its f32 lanes
+        // end) in 32 bits
         if (s.episode_steps() + 1) * s.substeps as u64 > u32::MAX as u64 {
             return Err(ConfigError::OutOfRange {
                 key: "sim.duration".into(),

@@ -154,6 +154,10 @@ fn precision_is_a_config_key_with_a_clear_error() {
     assert!(e.contains("sim.precision") && e.contains("f32") && e.contains("f64"), "{e}");
     let e = Config::load(None, &["sim.precision=\"double\"".into()]).unwrap_err().to_string();
     assert!(e.contains("sim.precision"), "{e}");
+    // the kernel counts an episode's physics steps in 32 bits: 5000 s at 1 µs is 5e9 steps
+    let e = Config::load(None, &["sim.dt=1e-6".into(), "sim.duration=5000.0".into()]).unwrap_err().to_string();
+    assert!(e.contains("sim.duration") && e.contains("4294967294 physics steps"), "{e}");
+    assert!(Config::load(None, &["sim.dt=1e-6".into(), "sim.duration=4000.0".into()]).is_ok());
 }
 
 #[test]

@@ -363,9 +363,6 @@ fn advance_road<R: Real>(
     // none reset since), so each table is read once and broadcast instead of gathered per lane
     // (the same values: bit for bit either way)
     let common = (k.det || k.profile) && rows[..lanes].iter().all(|&r| r == rows[0]);
-    if common {
-        rows = [rows[0]; LANES];
-    }
     if k.profile {
         if common {
             *mom = [R::of(c.moment[rows[0] as usize]); LANES];

@@ -20,7 +20,7 @@
 
 use crate::arch::Arch;
 use crate::envs::{make_env, EnvChoice};
-use crate::mlp::NetPolicy;
+use crate::mlp::{NetPolicy, Population, TILE};
 use crate::policy::{Passive, Policy, Requirements};
 use crate::run::spec::{Fitness, Preset};
 use anyhow::{Context, Result};
@@ -352,9 +352,16 @@ impl LocalEvaluator {
                 for p in pols.iter_mut() {
                     p.reset(spec);
                 }
+                // fewer cars per individual than a forward tile has lanes (a scenario's one
+                // road): the individuals share tiles, one network per lane (same bits)
+                let mut pop = if k % TILE != 0 { Population::new(pols, k) } else { None };
                 for _ in 0..spec.max_episode_steps {
-                    for (j, p) in pols.iter_mut().enumerate() {
-                        p.act(spec, &obs[j * k * od..(j + 1) * k * od], &mut act[j * k * ad..(j + 1) * k * ad]);
+                    if let Some(pop) = &mut pop {
+                        pop.forward(&obs, od, &mut act, ad);
+                    } else {
+                        for (j, p) in pols.iter_mut().enumerate() {
+                            p.act(spec, &obs[j * k * od..(j + 1) * k * od], &mut act[j * k * ad..(j + 1) * k * ad]);
+                        }
                     }
                     env.step(
                         &act,

@@ -177,28 +177,51 @@ pub struct Scratch {
     maps: Vec<(usize, f32, f32)>,
 }
 
+/// Where a tile's lanes take a network parameter from: one network for all lanes (a broadcast)
+/// or one network per lane ([`Population`]). Both give each lane the same operations in the same
+/// order, so a car's outputs have the same bits whichever way it is computed.
+trait LaneParams {
+    fn lanes(&self, p: usize) -> [f32; TILE];
+}
+
+/// Every lane reads the same network.
+struct Shared<'a>(&'a [f32]);
+
+impl LaneParams for Shared<'_> {
+    #[inline(always)]
+    fn lanes(&self, p: usize) -> [f32; TILE] {
+        [self.0[p]; TILE]
+    }
+}
+
+/// Lane `k` reads network `k` of the tile: parameter-major, `[p][k]`.
+struct PerLane<'a>(&'a [[f32; TILE]]);
+
+impl LaneParams for PerLane<'_> {
+    #[inline(always)]
+    fn lanes(&self, p: usize) -> [f32; TILE] {
+        self.0[p]
+    }
+}
+
 /// Forward pass of one tile already in SoA form in `s.a[0..inputs]`; leaves the outputs in `s.a`.
-#[inline(never)]
-fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
-    let shape = &mlp.shape;
+#[inline(always)]
+fn forward_tile_with(shape: &MlpShape, params: &impl LaneParams, s: &mut Scratch) {
     let nl = shape.layers.len() - 1;
     for l in 0..nl {
         let (ni, no) = (shape.layers[l], shape.layers[l + 1]);
         let (wo, bo) = shape.layer_offsets(l);
-        let w = &mlp.params[wo..wo + ni * no];
-        let bias = &mlp.params[bo..bo + no];
         let act = if l + 1 == nl { shape.output } else { shape.hidden };
         let (inp, out) = (&s.a[..ni], &mut s.b[..no]);
-        for j in 0..no {
-            let mut acc = [bias[j]; TILE];
-            let row = &w[j * ni..(j + 1) * ni];
+        for (j, o) in out.iter_mut().enumerate() {
+            let mut acc = params.lanes(bo + j);
             for (i, x) in inp.iter().enumerate() {
-                let wi = row[i];
+                let wi = params.lanes(wo + j * ni + i);
                 for k in 0..TILE {
-                    acc[k] += wi * x[k];
+                    acc[k] += wi[k] * x[k];
                 }
             }
-            out[j] = acc;
+            *o = acc;
         }
         // the sigmoid over the whole layer at once: its `exp` is a long dependent chain, and the
         // layer's neurons give the core independent chains to overlap (one neuron at a time left
@@ -214,6 +237,18 @@ fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
         }
         std::mem::swap(&mut s.a, &mut s.b);
     }
+}
+
+/// [`forward_tile_with`] of one network on every lane.
+#[inline(never)]
+fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
+    forward_tile_with(&mlp.shape, &Shared(&mlp.params), s)
+}
+
+/// [`forward_tile_with`] of one network per lane.
+#[inline(never)]
+fn forward_tile_per_lane(shape: &MlpShape, params: &[[f32; TILE]], s: &mut Scratch) {
+    forward_tile_with(shape, &PerLane(params), s)
 }
 
 /// One network of a [`NetPolicy`] with the affine maps around it.
@@ -365,6 +400,119 @@ fn forward_cars(
     }
 }
 
+/// Many [`NetPolicy`]s of one layout (the same networks' shapes, inputs and outputs), `k` cars
+/// each, computed together: a tile's lanes are consecutive cars, each with its own policy's
+/// network. The GA's individuals on a road of their own (`k` = 1, a scenario's event) would
+/// otherwise fill one lane of eight. Every car gets the bits its own policy's
+/// [`NetPolicy::forward`] gives (same operations in the same order per lane).
+pub struct Population {
+    cars: usize,
+    nets: Vec<LaneNets>,
+    scratch: Scratch,
+}
+
+/// Network `q` of every policy, tile by tile, parameter-major within a tile.
+struct LaneNets {
+    shape: MlpShape,
+    inputs: Vec<usize>,
+    outputs: Vec<usize>,
+    /// `tiles × num_params`.
+    params: Vec<[f32; TILE]>,
+    /// `tiles × inputs`: scale (with the env adaptation) and offset per lane.
+    in_scale: Vec<[f32; TILE]>,
+    in_offset: Vec<[f32; TILE]>,
+    /// `tiles × outputs`.
+    out_scale: Vec<[f32; TILE]>,
+    out_offset: Vec<[f32; TILE]>,
+}
+
+impl Population {
+    /// `policies` (after their [`Policy::reset`]) driving `k` consecutive cars each; `None` if
+    /// their layouts differ or there is none.
+    pub fn new(policies: &[NetPolicy], k: usize) -> Option<Self> {
+        let first = policies.first()?;
+        let same = |p: &NetPolicy| {
+            p.nets.len() == first.nets.len()
+                && p.nets.iter().zip(&first.nets).all(|(a, b)| {
+                    a.mlp.shape == b.mlp.shape && a.inputs == b.inputs && a.outputs == b.outputs
+                })
+        };
+        if k == 0 || !policies.iter().all(same) {
+            return None;
+        }
+        let cars = policies.len() * k;
+        let tiles = cars.div_ceil(TILE);
+        let nets = (0..first.nets.len())
+            .map(|q| {
+                let net0 = &first.nets[q];
+                let (np, ni, no) = (net0.mlp.params.len(), net0.inputs.len(), net0.outputs.len());
+                let mut n = LaneNets {
+                    shape: net0.mlp.shape.clone(),
+                    inputs: net0.inputs.clone(),
+                    outputs: net0.outputs.clone(),
+                    params: vec![[0.0; TILE]; tiles * np],
+                    in_scale: vec![[0.0; TILE]; tiles * ni],
+                    in_offset: vec![[0.0; TILE]; tiles * ni],
+                    out_scale: vec![[0.0; TILE]; tiles * no],
+                    out_offset: vec![[0.0; TILE]; tiles * no],
+                };
+                for car in 0..cars {
+                    let (t, l) = (car / TILE, car % TILE);
+                    let pol = &policies[car / k];
+                    let net = &pol.nets[q];
+                    for (p, &w) in net.mlp.params.iter().enumerate() {
+                        n.params[t * np + p][l] = w;
+                    }
+                    for i in 0..ni {
+                        let c = net.inputs[i];
+                        n.in_scale[t * ni + i][l] = net.in_scale[i] * pol.adapt.get(c).copied().unwrap_or(1.0);
+                        n.in_offset[t * ni + i][l] = net.in_offset[i];
+                    }
+                    for j in 0..no {
+                        n.out_scale[t * no + j][l] = net.out_scale[j];
+                        n.out_offset[t * no + j][l] = net.out_offset[j];
+                    }
+                }
+                n
+            })
+            .collect();
+        Some(Self { cars, nets, scratch: Scratch::default() })
+    }
+
+    /// Actions of every car, as [`NetPolicy::forward`] of each policy on its `k` cars.
+    pub fn forward(&mut self, obs: &[f32], obs_dim: usize, actions: &mut [f32], act_dim: usize) {
+        assert_eq!(obs.len(), self.cars * obs_dim, "observations of {} cars", self.cars);
+        assert_eq!(actions.len(), self.cars * act_dim, "actions of {} cars", self.cars);
+        let s = &mut self.scratch;
+        for net in &self.nets {
+            let width = net.shape.layers.iter().copied().max().unwrap();
+            s.a.resize(width.max(s.a.len()), [0.0; TILE]);
+            s.b.resize(width.max(s.b.len()), [0.0; TILE]);
+            let (np, ni, no) = (net.shape.num_params(), net.inputs.len(), net.outputs.len());
+            for t in 0..self.cars.div_ceil(TILE) {
+                let base = t * TILE;
+                let m = (self.cars - base).min(TILE);
+                let rows = &obs[base * obs_dim..(base + m) * obs_dim];
+                for (i, (col, &c)) in s.a.iter_mut().zip(&net.inputs).enumerate() {
+                    let (sc, of) = (&net.in_scale[t * ni + i], &net.in_offset[t * ni + i]);
+                    *col = [0.0; TILE];
+                    for (l, row) in rows.chunks_exact(obs_dim).enumerate() {
+                        col[l] = row[c] * sc[l] + of[l];
+                    }
+                }
+                forward_tile_per_lane(&net.shape, &net.params[t * np..(t + 1) * np], s);
+                for (j, &ch) in net.outputs.iter().enumerate() {
+                    let (sc, of) = (&net.out_scale[t * no + j], &net.out_offset[t * no + j]);
+                    let col = &s.a[j];
+                    for l in 0..m {
+                        actions[(base + l) * act_dim + ch] = (col[l] * sc[l] + of[l]).clamp(-1.0, 1.0);
+                    }
+                }
+            }
+        }
+    }
+}
+
 impl Policy for NetPolicy {
     fn name(&self) -> String {
         self.name.clone()
@@ -396,6 +544,44 @@ mod tests {
         }
         assert_eq!(bipolar(200.0), 1.0);
         assert_eq!(bipolar(-200.0), -1.0);
+    }
+
+    #[test]
+    fn a_population_gives_each_car_its_own_policys_bits() {
+        // two networks per policy (the per-axle layout), different weights, input maps and
+        // env adaptation per policy, and batches that leave a tile partly empty
+        let policy = |seed: usize| {
+            let net = |q: usize| {
+                let shape = MlpShape::new(&[3, 5, 1], Activation::Bipolar);
+                let params =
+                    (0..shape.num_params()).map(|i| (((i + 7 * seed + 3 * q) * 37 % 17) as f32 - 8.0) * 0.2).collect();
+                let mut n = Net::plain(Mlp::new(shape, params), vec![0, 2, 1 + q], vec![q]);
+                n.in_scale[1] = 1.0 + 0.1 * seed as f32;
+                n.out_offset[0] = 0.05 * q as f32;
+                n
+            };
+            let mut p = NetPolicy::new(vec![net(0), net(1)], Requirements::default(), "p");
+            p.trained_scales = Some(vec![1.0, 2.0 + seed as f64, 0.5]);
+            p.adapt_to(&[1.5, 2.0, 0.5]);
+            p
+        };
+        for (npol, k) in [(1usize, 1usize), (9, 1), (3, 3), (2, 8), (5, 5)] {
+            let mut pols: Vec<NetPolicy> = (0..npol).map(policy).collect();
+            let cars = npol * k;
+            let obs: Vec<f32> = (0..cars * 3).map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.4).collect();
+            let mut want = vec![0.0f32; cars * 2];
+            for (j, p) in pols.iter_mut().enumerate() {
+                p.forward(&obs[j * k * 3..(j + 1) * k * 3], 3, &mut want[j * k * 2..(j + 1) * k * 2], 2);
+            }
+            let mut got = vec![f32::NAN; cars * 2];
+            Population::new(&pols, k).unwrap().forward(&obs, 3, &mut got, 2);
+            assert_eq!(got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "{npol} policies × {k} cars");
+        }
+        // a different layout is refused
+        let mut other = policy(0);
+        other.nets[1].inputs = vec![0, 1, 2];
+        assert!(Population::new(&[policy(0), other], 1).is_none());
+        assert!(Population::new(&[], 1).is_none());
     }
 
     #[test]

@@ -9,10 +9,15 @@
 //! fraction of the time it spends more than the passive car on the bump stops or with a tyre off
 //! the road: `P_s = 1000 · (max(0, Δ bump_stop_fraction) + max(0, Δ tyre_liftoff_fraction))`.
 //! On a random road lift-off is rare (1e-5 of the time on class C at 20 m/s) and a few roads of a
-//! generation cannot estimate it, but it is the tail of a nearly Gaussian dynamic tyre load:
-//! `P(F_dyn < −F_static) = Φ(−F_static / σ)` rises with the load's RMS σ. So a random road adds
-//! `1 · (max(0, σ_f/σ_f,passive − 1) + max(0, σ_r/σ_r,passive − 1))`, which holds the lift-off time
-//! where passive has it by holding σ.
+//! generation cannot estimate it, but it is the deep tail of the dynamic tyre load, and each
+//! episode's minimum tyre-load ratio (total over static load, 0 in the air; on a 3 s episode
+//! about a 3σ excursion) is that tail's frequent part. So a random road adds
+//! `TYRE_TAIL_PENALTY · (max(0, ρ_f,passive − ρ_f) + max(0, ρ_r,passive − ρ_r))`, ρ the mean over
+//! the roads of the episodes' minimum ratios: unloading a wheel deeper than the passive car does
+//! costs, a load that varies more in between does not. (Holding the load's RMS at passive's
+//! instead, the proxy of a Gaussian load, cost the class C J̄ 0.729 → 0.789 on that road alone
+//! with the `sensors` observation; a controller that reads the tyre deflection, the `full`
+//! observation, can keep the tail without holding the RMS.)
 //! Its score is the weighted mean `Σ w_s (r_s + P_s) / Σ w_s` (weights: the scenarios'
 //! `weight`, or `NAME:W` on the command line), so the passive car scores exactly 1, and the GA
 //! maximises 1/score as it maximises 1/J̄ on one road. A car that diverges scores
@@ -38,8 +43,8 @@ pub const DIVERGED_RATIO: f64 = 100.0;
 /// The weight of bump-stop and lift-off time above the passive car's in the score.
 pub const SAFETY_PENALTY: f64 = 1000.0;
 
-/// The weight of a dynamic tyre-load RMS above the passive car's on a random road.
-pub const TYRE_LOAD_PENALTY: f64 = 1.0;
+/// The weight of a mean minimum tyre-load ratio below the passive car's on a random road.
+pub const TYRE_TAIL_PENALTY: f64 = 1.5;
 
 struct Part {
     random: bool,
@@ -124,7 +129,7 @@ impl Evaluator for ScenarioEvaluator {
                 continue;
             }
             let h = part.headline.as_str();
-            let names = [h, "bump_stop_fraction", "tyre_liftoff_fraction", "front_tyre_load_rms", "rear_tyre_load_rms"];
+            let names = [h, PART_METRICS[0], PART_METRICS[1], PART_METRICS[2], PART_METRICS[3]];
             let rows = part.eval.evaluate_cars(&mut all, seed, &names)?;
             let agg = |cars: &[Option<Vec<f64>>]| -> Option<[f64; 5]> {
                 let vals: Option<Vec<&Vec<f64>>> = cars.iter().map(|c| c.as_ref()).collect();
@@ -136,25 +141,31 @@ impl Evaluator for ScenarioEvaluator {
             };
             let p = agg(&rows[n]).ok_or_else(|| anyhow::anyhow!("the passive car diverged in a training scenario"))?;
             for (j, s) in score.iter_mut().enumerate() {
-                let r = match agg(&rows[j]) {
-                    None => DIVERGED_RATIO,
-                    Some(v) if !v[0].is_finite() => DIVERGED_RATIO,
-                    Some(v) => {
-                        let ratio = if higher_is_better(h) { p[0] / v[0].max(1e-12) } else { v[0] / p[0] };
-                        let mut r = ratio.min(DIVERGED_RATIO)
-                            + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
-                        if part.random {
-                            r += TYRE_LOAD_PENALTY * ((v[3] / p[3] - 1.0).max(0.0) + (v[4] / p[4] - 1.0).max(0.0));
-                        }
-                        r
-                    }
-                };
+                let r = part_score(h, part.random, agg(&rows[j]).as_ref(), &p);
                 *s += part.weight * r / wsum;
             }
         }
         Ok(score.into_iter().map(|j| Episode { j, ms: [f64::NAN; 6] }).collect())
     }
 }
+
+/// One scenario's score of a car (see the module docs) from the metrics of [`PART_METRICS`] (its
+/// headline first) against the passive car's `p`; `None` for a car that diverged.
+fn part_score(headline: &str, random: bool, v: Option<&[f64; 5]>, p: &[f64; 5]) -> f64 {
+    let Some(v) = v.filter(|v| v[0].is_finite()) else {
+        return DIVERGED_RATIO;
+    };
+    let ratio = if higher_is_better(headline) { p[0] / v[0].max(1e-12) } else { v[0] / p[0] };
+    let mut r = ratio.min(DIVERGED_RATIO) + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
+    if random {
+        r += TYRE_TAIL_PENALTY * ((p[3] - v[3]).max(0.0) + (p[4] - v[4]).max(0.0));
+    }
+    r
+}
+
+/// The metrics a scenario's score reads after its headline.
+const PART_METRICS: [&str; 4] =
+    ["bump_stop_fraction", "tyre_liftoff_fraction", "front_tyre_load_min_ratio", "rear_tyre_load_min_ratio"];
 
 /// The TOML of scenarios in the library's form (relative files already made absolute), which
 /// [`from_toml`] reads back: how a run records what it trained on.
@@ -211,6 +222,26 @@ mod tests {
         // the same network on the same roads as the reference: every ratio 1, no penalty
         assert!((eps[0].j - 1.0).abs() < 1e-15, "{}", eps[0].j);
         assert!(eps[1].j > 1.0, "{}", eps[1].j);
+    }
+
+    #[test]
+    fn a_scenario_score_counts_the_tail_of_the_tyre_load_not_its_spread() {
+        // headline, bump-stop fraction, lift-off fraction, front and rear mean minimum load ratio
+        let p = [2.0, 1e-4, 2e-4, 0.4, 0.3];
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(part_score("J", true, Some(&p), &p), 1.0));
+        assert!(close(part_score("J", true, Some(&[1.5, 1e-4, 2e-4, 0.45, 0.3]), &p), 0.75));
+        // a wheel unloaded 0.1 deeper than the passive car's costs 0.1 on a random road only
+        let deeper = [1.5, 1e-4, 2e-4, 0.3, 0.35];
+        assert!(close(part_score("J", true, Some(&deeper), &p), 0.75 + 0.1 * TYRE_TAIL_PENALTY));
+        assert!(close(part_score("J", false, Some(&deeper), &p), 0.75));
+        // stop and lift-off time above passive's, never a credit below it
+        let hits = [1.5, 3e-4, 1e-4, 0.4, 0.3];
+        assert!(close(part_score("J", true, Some(&hits), &p), 0.75 + 2e-4 * SAFETY_PENALTY));
+        // larger-is-better headlines are inverted; a diverged car scores the cap
+        assert!(close(part_score("front_tyre_load_min_ratio", false, Some(&[1.0, 1e-4, 2e-4, 0.4, 0.3]), &p), 2.0));
+        assert_eq!(part_score("J", true, None, &p), DIVERGED_RATIO);
+        assert_eq!(part_score("J", true, Some(&[f64::NAN, 0.0, 0.0, 0.0, 0.0]), &p), DIVERGED_RATIO);
     }
 
     #[test]

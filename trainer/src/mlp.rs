@@ -433,9 +433,10 @@ impl Population {
         let first = policies.first()?;
         let same = |p: &NetPolicy| {
             p.nets.len() == first.nets.len()
-                && p.nets.iter().zip(&first.nets).all(|(a, b)| {
-                    a.mlp.shape == b.mlp.shape && a.inputs == b.inputs && a.outputs == b.outputs
-                })
+                && p.nets
+                    .iter()
+                    .zip(&first.nets)
+                    .all(|(a, b)| a.mlp.shape == b.mlp.shape && a.inputs == b.inputs && a.outputs == b.outputs)
         };
         if k == 0 || !policies.iter().all(same) {
             return None;
@@ -575,7 +576,11 @@ mod tests {
             }
             let mut got = vec![f32::NAN; cars * 2];
             Population::new(&pols, k).unwrap().forward(&obs, 3, &mut got, 2);
-            assert_eq!(got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "{npol} policies × {k} cars");
+            assert_eq!(
+                got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                "{npol} policies × {k} cars"
+            );
         }
         // a different layout is refused
         let mut other = policy(0);

@@ -10,8 +10,8 @@
 //! the road: `P_s = 1000 · (max(0, Δ bump_stop_fraction) + max(0, Δ tyre_liftoff_fraction))`.
 //! On a random road lift-off is rare (1e-5 of the time on class C at 20 m/s) and a few roads of a
 //! generation cannot estimate it, but it is the deep tail of the dynamic tyre load, and each
-//! episode's minimum tyre-load ratio (total over static load, 0 in the air; on a 3 s episode
-//! about a 3σ excursion) is that tail's frequent part. So a random road adds
+//! episode's minimum tyre-load ratio (total over static load, 0 in the air; on a 3 s episode of
+//! class C a 2.7σ excursion, against lift-off's 4.3σ) is that tail's frequent part. So a random road adds
 //! `TYRE_TAIL_PENALTY · (max(0, ρ_f,passive − ρ_f) + max(0, ρ_r,passive − ρ_r))`, ρ the mean over
 //! the roads of the episodes' minimum ratios: unloading a wheel deeper than the passive car does
 //! costs, a load that varies more in between does not. (Holding the load's RMS at passive's

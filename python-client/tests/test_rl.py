@@ -3,6 +3,7 @@ and a short run of the driver writes a policy file the Rust tools score to the s
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 from pathlib import Path
@@ -62,10 +63,21 @@ def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path, algo: str
         assert (out / f).is_file(), f
     res = json.loads((out / "results.json").read_text())
     assert res["env_steps"] > 0 and len((out / "curve.csv").read_text().splitlines()) >= 3
+    # the result is the actor with the best validation J̄ (the first of equals), not the last one
+    # and never the held-out roads' choice
+    with open(out / "curve.csv") as f:
+        curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    at = min(range(len(curve)), key=lambda i: curve[i]["validation_j"])
+    assert res["validation_j"] == curve[at]["validation_j"] and res["heldout_j"] == curve[at]["heldout_j"]
+    assert res["chosen_at_s"] == curve[at]["wall_s"] and res["last_heldout_j"] == curve[-1]["heldout_j"]
+    assert res["validation_seed"] != res["heldout_seed"]
     pf = PolicyFile.read(out / "policy.bin")
-    assert pf.trained_by == f"sb3/{algo}" and pf.observation == "sensors" and pf.mode == "active"
+    assert pf.trained_by == f"sb3/{algo}" and pf.observation == "full" and pf.mode == "active"
+    # SAC holds each action for two of the problem's 10 ms periods, in the file too
+    repeat = rl.HYPERPARAMETERS[algo].get("action_repeat", 1)
+    assert json.loads(pf.config_json)["sim"]["substeps"] == 10 * repeat and res["config"]["sim"]["substeps"] == 10 * repeat
     hidden = rl.HYPERPARAMETERS[algo]["policy_kwargs"]["net_arch"]
-    assert pf.nets[0].layers == [9, *hidden, 2]
+    assert pf.nets[0].layers == [12, *hidden, 2]
     assert pf.nets[0].hidden == ("relu" if algo == "sac" else "bipolar")
     train = find_train_binary()
     if train is None:
@@ -91,8 +103,59 @@ def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path, algo: str
     assert len(rows) == 3 and rows[2].startswith(str(out / "policy.bin")), rows[:3]
 
 
+def test_the_result_is_the_actor_best_on_the_validation_roads(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The validation roads' J̄ is scripted (best at the first evaluation after the untrained
+    actor's); the held-out roads score for real: the exported file must be that actor, not the
+    last one."""
+    from halfcar_gym.neuro import validation_seed
+
+    real = rl.Roads.j
+    script = iter([1.0, 0.5])
+
+    def j(self: rl.Roads, act: object) -> float:
+        if self.seed == validation_seed(0):
+            return next(script, 0.9)
+        return real(self, act)
+
+    monkeypatch.setattr(rl.Roads, "j", j)
+    out = tmp_path / "ppo"
+    sets = ["sim.duration=2.0", "sim.warmup=0.5"]
+    r = rl.train("ppo", 0.1, out, sets=sets, heldout_cars=4, validation_cars=4, eval_every=1.0, envs=8,
+                 quiet=True, overrides={"n_steps": 32, "batch_size": 128})
+    with open(out / "curve.csv") as f:
+        curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    assert len(curve) >= 4 and [c["validation_j"] for c in curve[:3]] == [1.0, 0.5, 0.9]
+    assert r["heldout_j"] == curve[1]["heldout_j"] and r["chosen_at_s"] == curve[1]["wall_s"]
+    # the actor learnt on after it: the last one scores otherwise on the held-out roads
+    assert r["last_heldout_j"] == curve[-1]["heldout_j"] != curve[1]["heldout_j"]
+    if find_train_binary() is None:
+        pytest.skip("halfcar-train is not built (cargo build -p halfcar-trainer)")
+    # policy.bin is the chosen actor: the Rust evaluator gives its held-out J̄
+    assert r["rust_evaluate_j"] == curve[1]["heldout_j"], (r.get("rust_evaluate_j"), r.get("rust_evaluate_error"))
+
+
+def test_linear_decay_follows_the_wall_clock_budget(monkeypatch: pytest.MonkeyPatch) -> None:
+    now = [100.0]
+    monkeypatch.setattr(rl.time, "monotonic", lambda: now[0])
+    clock = rl.WallClock(60.0)
+    lr = rl.LinearDecay(3e-4, clock)
+    assert lr(1.0) == 3e-4
+    now[0] = 145.0  # three quarters of the budget gone; SB3's step progress is ignored
+    assert lr(0.999) == pytest.approx(0.75e-4, rel=1e-12)
+    now[0] = 1000.0
+    assert lr(1.0) == 0.0
+    clock.start()
+    assert lr(0.0) == 3e-4
+
+
 def test_bad_arguments_name_the_option(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="--algo 'a2c' is out of range"):
         rl.train("a2c", 1.0, tmp_path)
     with pytest.raises(ValueError, match="--minutes 0 is out of range"):
         rl.train("ppo", 0, tmp_path)
+    with pytest.raises(ValueError, match="action_repeat = 0 is out of range: an integer from 1 to 100"):
+        rl.train("ppo", 1.0, tmp_path, overrides={"action_repeat": 0})
+    with pytest.raises(ValueError, match="--validation-cars 0 is out of range"):
+        rl.train("ppo", 1.0, tmp_path, validation_cars=0)
+    with pytest.raises(ValueError, match="lr_schedule = 'cosine' is out of range"):
+        rl.make_model("ppo", None, 0, {**rl.HYPERPARAMETERS["ppo"], "lr_schedule": "cosine"})

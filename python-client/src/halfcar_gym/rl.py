@@ -6,8 +6,12 @@ scored exactly as ``halfcar-train train`` scores its GA champion, and exported t
     python -m halfcar_gym.rl --algo ppo --minutes 10 --out runs/rl-ppo
     python -m halfcar_gym.rl --algo sac --minutes 10 --set road.class=D --out runs/rl-sac
 
-The default problem is the GA's: the ``sensors`` observation, a 10 ms control period
-(``sim.substeps = 10``), 10 s episodes (1 s of warm-up not scored), class C at 20 m/s. Every
+The default problem is the GA's road and timing on the full state: the ``full`` observation (the
+12 states, Markov; the GA's preset reads the ``sensors``, which ``--set 'observation="sensors"'``
+poses), a 10 ms control period (``sim.substeps = 10``), 10 s episodes (1 s of warm-up not
+scored), class C at 20 m/s; an
+algorithm's ``action_repeat`` hyperparameter holds each action for that many of those periods
+(SAC and TD3: 2, a 20 ms control period, in training, evaluation and the exported file). Every
 ``--eval-every`` seconds of training the current actor is exported to the project's MLP (the
 paper's bipolar sigmoid is ``tanh(x/2)``, so a tanh network maps onto it exactly by doubling each
 tanh layer's weights) and scored on the run's held-out roads: ``--heldout-cars`` cars from
@@ -15,15 +19,24 @@ tanh layer's weights) and scored on the run's held-out roads: ``--heldout-cars``
 for a car that diverged — :func:`halfcar_gym.neuro.run_episode`, the Python port of the Rust
 trainer's evaluator, bit for bit. So an RL J̄ and a GA J̄ are the same number on the same roads.
 
-Writes into ``--out``: ``policy.bin`` + ``policy.json`` (the last actor: ``halfcar-train evaluate``,
+The policy kept is chosen as the GA chooses its champion: at each evaluation the actor is also
+scored on ``--validation-cars`` validation roads (from ``validation_seed(seed)``, disjoint from
+the training and held-out roads), and the actor with the best validation J̄ is the run's result,
+whose held-out J̄ is reported. The held-out roads never choose anything (their curve is shown, and
+its minimum is recorded as hindsight only).
+
+Writes into ``--out``: ``policy.bin`` + ``policy.json`` (the chosen actor: ``halfcar-train evaluate``,
 ``report``, ``benchmark`` and ``export-fmu`` take it), ``curve.csv`` (wall time, env steps,
-held-out J̄ per evaluation), ``learning_curve.png``, ``results.json`` (algorithm, hyperparameters,
-final J̄, the passive car's J̄ on the same roads, ``halfcar-train evaluate``'s J̄ of the exported
-file when the binary is built) and SB3's ``model.zip``.
+validation and held-out J̄ per evaluation), ``learning_curve.png``, ``results.json`` (algorithm,
+hyperparameters, the chosen actor's held-out J̄ and when it was taken, the last actor's, the
+passive car's J̄ on the same roads, ``halfcar-train evaluate``'s J̄ of the exported file when the
+binary is built) and SB3's ``model.zip`` (the chosen actor's model).
 
 Hyperparameters (:data:`HYPERPARAMETERS`): PPO's are the rl-baselines3-zoo continuous-control
-defaults with 32 cars and a smaller initial action noise; SAC's and TD3's are stable-baselines3's
-own defaults, which beat every variant tried (README's RL section lists them with their scores).
+defaults with 32 cars, a smaller initial action noise and the zoo's linear learning-rate decay
+(``lin_3e-4``) — over the wall-clock budget here, since the budget is time, not steps; SAC's and
+TD3's are stable-baselines3's own defaults with each action held for two control periods (the
+README's RL section lists the variants tried with their scores).
 """
 
 from __future__ import annotations
@@ -40,13 +53,15 @@ from typing import Any
 
 import numpy as np
 
-from .neuro import DIVERGED_J, effective_config, heldout_seed, mean_in_order, run_episode
+from .neuro import DIVERGED_J, effective_config, heldout_seed, mean_in_order, run_episode, validation_seed
 from .policy import BIPOLAR, LINEAR, RELU, Net, PolicyFile, Score
 
 ALGOS = ("ppo", "sac", "td3")
 
-#: The RL problem unless ``--config``/``--set`` say otherwise: the GA's (README "Training").
-DEFAULT_SETS = ("observation=\"sensors\"", "sim.substeps=10", "sim.duration=10.0", "sim.warmup=1.0")
+#: The RL problem unless ``--config``/``--set`` say otherwise: the GA's road, control period and
+#: episodes (README "Training") on the full state, the Markov state value learning assumes (the
+#: GA's preset reads the sensors; ``--set 'observation="sensors"'`` poses exactly its problem).
+DEFAULT_SETS = ("observation=\"full\"", "sim.substeps=10", "sim.duration=10.0", "sim.warmup=1.0")
 
 #: Per algorithm: cars stepped together and the SB3 constructor's keyword arguments (the
 #: activation is tanh everywhere: the exported network is the paper's sigmoid family).
@@ -57,6 +72,10 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "batch_size": 512,
         "n_epochs": 10,
         "learning_rate": 3e-4,
+        # decays linearly to 0 at the deadline: with a constant rate PPO reached its best
+        # held-out J̄ (0.758, `full` observation) at 3 minutes and drifted to 0.820 by 10;
+        # decaying, 0.7405 at 10
+        "lr_schedule": "linear",
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
@@ -77,6 +96,11 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "learning_starts": 100,
         "activation": "relu",
         "policy_kwargs": {"net_arch": [256, 256]},
+        # each action held for two of the problem's 10 ms control periods (20 ms): the
+        # off-policy learners are bound by gradient steps per second on two cores, and a 20 ms
+        # step carries twice the consequence per update and doubles γ's horizon in seconds
+        # (3-minute runs, `sensors`, the last actor: J̄ 0.974 at 10 ms, 0.836 at 20 ms)
+        "action_repeat": 2,
     },
     "td3": {
         # SB3's TD3 defaults (ReLU, 400-300, learning_starts 100, Gaussian noise 0.1)
@@ -92,6 +116,8 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "action_noise_sigma": 0.1,
         "activation": "relu",
         "policy_kwargs": {"net_arch": [400, 300]},
+        # as SAC's (10 minutes, `sensors`, the last actor: J̄ 1.076 at 10 ms, 0.931 at 20 ms)
+        "action_repeat": 2,
     },
 }
 
@@ -191,7 +217,39 @@ def policy_file(model: Any, algo: str, cfg: dict[str, Any], obs_names: Sequence[
 # --------------------------------------------------------------------------- training
 
 
-def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
+class WallClock:
+    """A wall-clock budget as a schedule's progress: 1 at :meth:`start`, 0 at the deadline."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = float(seconds)
+        self.t0 = time.monotonic()
+
+    def start(self) -> None:
+        self.t0 = time.monotonic()
+
+    @property
+    def deadline(self) -> float:
+        return self.t0 + self.seconds
+
+    def remaining(self) -> float:
+        return min(1.0, max(0.0, 1.0 - (time.monotonic() - self.t0) / self.seconds))
+
+
+class LinearDecay:
+    """``value × the budget's remaining fraction``: an SB3 schedule (its progress argument, which
+    counts steps toward a total the run does not have, is ignored). A class, so that
+    ``model.save`` pickles it."""
+
+    def __init__(self, value: float, clock: WallClock) -> None:
+        self.value, self.clock = float(value), clock
+
+    def __call__(self, _progress_remaining: float) -> float:
+        return self.value * self.clock.remaining()
+
+
+def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any], clock: WallClock | None = None) -> Any:
+    """The SB3 model of ``algo`` with hyperparameters ``hp``; ``clock`` is the budget a
+    ``lr_schedule = "linear"`` decays over (without one the rate stays constant)."""
     import torch.nn as nn
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
@@ -199,6 +257,11 @@ def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
     import torch
 
     kw = {k: v for k, v in hp.items() if k not in LOCAL_KEYS}
+    sched = hp.get("lr_schedule", "constant")
+    if sched not in ("constant", "linear"):
+        raise ValueError(f"hyperparameter lr_schedule = {sched!r} is out of range: \"constant\" or \"linear\"")
+    if sched == "linear" and clock is not None:
+        kw["learning_rate"] = LinearDecay(kw["learning_rate"], clock)
     act = {"tanh": nn.Tanh, "relu": nn.ReLU}[hp.get("activation", "tanh")]  # both export to the MLP
     kw["policy_kwargs"] = {**kw.get("policy_kwargs", {}), "activation_fn": act}
     if algo == "ppo":
@@ -224,17 +287,17 @@ def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any]) -> Any:
 
 
 #: Hyperparameters of :data:`HYPERPARAMETERS` that the driver reads itself (not SB3's).
-LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive", "activation")
+LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive", "activation", "lr_schedule", "action_repeat")
 
 
-class HeldOut:
-    """The run's held-out roads: ``cars`` cars from ``heldout_seed(seed)``, the full episode."""
+class Roads:
+    """Fixed evaluation roads: ``cars`` cars from the road stream ``seed``, the full episode."""
 
     def __init__(self, cfg: dict[str, Any], cars: int, seed: int) -> None:
         from .env import HalfCarVectorEnv
 
         self.env = HalfCarVectorEnv(cars, config=cfg)
-        self.seed = heldout_seed(seed)
+        self.seed = seed
 
     def j(self, act: Any) -> float:
         return mean_in_order(run_episode(self.env, act, self.seed))
@@ -243,7 +306,7 @@ class HeldOut:
         self.env.close()
 
 
-def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path) -> None:
+def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path, chosen: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -253,16 +316,19 @@ def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path) -
     t = [r["wall_s"] / 60 for r in curve]
     s = [r["env_steps"] / 1e6 for r in curve]
     j = [r["heldout_j"] for r in curve]
+    v = [r["validation_j"] for r in curve]
     for ax, x, lab in [(axes[0], t, "wall time (min)"), (axes[1], s, "env steps (millions of car-steps)")]:
-        ax.plot(x, j, marker="o", ms=3, label=f"{algo.upper()} (deterministic actor)")
+        ax.plot(x, j, marker="o", ms=3, label=f"{algo.upper()} (deterministic actor), held-out roads")
+        ax.plot(x, v, color="0.6", lw=1, label="the same on validation roads (chooses the result)")
+        ax.plot([x[chosen]], [j[chosen]], marker="*", ms=12, color="C3", ls="none", label="chosen actor")
         ax.axhline(passive, color="0.3", ls="--", lw=1, label="passive car")
         ax.set_xlabel(lab)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("held-out J̄ (1 = linear passive car)")
-    finite = [v for v in j if np.isfinite(v) and v < DIVERGED_J] + [passive]
+    axes[0].set_ylabel("J̄ (1 = linear passive car)")
+    finite = [x for x in j + v if np.isfinite(x) and x < DIVERGED_J] + [passive]
     axes[0].set_ylim(0.5, min(max(finite) * 1.1, 3.0))
     axes[1].legend(loc="upper right")
-    fig.suptitle(f"halfcar RL: {algo.upper()} learning curve on held-out roads")
+    fig.suptitle(f"halfcar RL: {algo.upper()} learning curve (the validation roads choose, the held-out roads score)")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -278,6 +344,7 @@ def train(
     envs: int | None = None,
     eval_every: float = 30.0,
     heldout_cars: int = 64,
+    validation_cars: int = 64,
     overrides: dict[str, Any] | None = None,
     threads: int | None = None,
     quiet: bool = False,
@@ -295,27 +362,44 @@ def train(
         raise ValueError(f"--algo {algo!r} is out of range: one of {', '.join(ALGOS)}")
     if not (minutes > 0):
         raise ValueError(f"--minutes {minutes} is out of range: > 0")
+    if not (validation_cars >= 1):
+        raise ValueError(f"--validation-cars {validation_cars} is out of range: at least 1")
     if threads:
         torch.set_num_threads(threads)
     cfg = effective_config(config_file, [*DEFAULT_SETS, *sets])
     hp = json.loads(json.dumps(HYPERPARAMETERS[algo]))
     hp.update(overrides or {})
+    repeat = hp.get("action_repeat", 1)
+    if not (isinstance(repeat, int) and 1 <= repeat <= 100):
+        raise ValueError(f"hyperparameter action_repeat = {repeat!r} is out of range: an integer from 1 to 100")
+    # the agent's action is held for `repeat` of the problem's control periods: its control
+    # period, in training, on the validation and held-out roads and in the exported file
+    cfg["sim"]["substeps"] = int(cfg["sim"]["substeps"]) * repeat
     n_envs = int(envs or hp["envs"])
     out.mkdir(parents=True, exist_ok=True)
     venv = VecMonitor(HalfCarVecEnv(num_envs=n_envs, config=cfg))
     venv.seed(seed)
-    held = HeldOut(cfg, heldout_cars, seed)
+    held = Roads(cfg, heldout_cars, heldout_seed(seed))
+    val = Roads(cfg, validation_cars, validation_seed(seed))
     obs_names, obs_scales = held.env.obs_names, held.env.obs_scales
     passive = held.j(lambda o: np.zeros((o.shape[0], 2), np.float32))
-    model = make_model(algo, venv, seed, hp)
+    budget = WallClock(60.0 * minutes)
+    model = make_model(algo, venv, seed, hp, budget)
     curve: list[dict[str, float]] = []
-    t0 = time.monotonic()
-    deadline = t0 + 60.0 * minutes
+    t0, deadline = budget.t0, budget.deadline
+    # the actor with the best validation J̄ so far: (its curve index, its parameters)
+    best: dict[str, Any] = {}
 
-    def evaluate() -> float:
+    def evaluate() -> tuple[float, float]:
         pol = policy_file(model, algo, cfg, obs_names, obs_scales, seed, float("nan")).policy()
         pol.adapt_to(obs_scales)
-        return held.j(pol.act)
+        return val.j(pol.act), held.j(pol.act)
+
+    def record(row: dict[str, float]) -> None:
+        curve.append(row)
+        if not best or row["validation_j"] < curve[best["at"]]["validation_j"]:
+            best["at"] = len(curve) - 1
+            best["state"] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
 
     class Clock(BaseCallback):
         def __init__(self) -> None:
@@ -327,14 +411,14 @@ def train(
             now = time.monotonic()
             if now >= self.next_eval or now >= deadline:
                 e0 = time.monotonic()
-                j = evaluate()
+                vj, j = evaluate()
                 self.eval_time += time.monotonic() - e0
-                row = {"wall_s": now - t0, "env_steps": float(self.num_timesteps), "heldout_j": j}
-                curve.append(row)
+                row = {"wall_s": now - t0, "env_steps": float(self.num_timesteps), "validation_j": vj, "heldout_j": j}
+                record(row)
                 if not quiet:
                     print(
                         f"[{algo}] {row['wall_s']:7.1f} s  {self.num_timesteps / 1e6:7.3f} M steps  "
-                        f"held-out J̄ {j:.4f}  (passive {passive:.4f})",
+                        f"validation J̄ {vj:.4f}  held-out J̄ {j:.4f}  (passive {passive:.4f})",
                         flush=True,
                     )
                 self.next_eval = time.monotonic() + eval_every
@@ -342,26 +426,30 @@ def train(
 
     clock = Clock()
     # the untrained actor first: the curve starts where learning starts
-    curve.append({"wall_s": 0.0, "env_steps": 0.0, "heldout_j": evaluate()})
-    t0 = time.monotonic()
-    deadline = t0 + 60.0 * minutes
+    vj, j = evaluate()
+    record({"wall_s": 0.0, "env_steps": 0.0, "validation_j": vj, "heldout_j": j})
+    budget.start()  # the budget, and the learning rate's decay over it, start with learning
+    t0, deadline = budget.t0, budget.deadline
     clock.next_eval = t0 + eval_every
     try:
         model.learn(total_timesteps=10**12, callback=clock)
         wall = time.monotonic() - t0
-        final = curve[-1]["heldout_j"] if curve else evaluate()
         steps = int(model.num_timesteps)
+        model.policy.load_state_dict(best["state"])
+        chosen = curve[best["at"]]
+        final = chosen["heldout_j"]
         pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final, [Score("passive", cfg["observation"], passive)])
         pf.save(out / "policy.bin")
         model.save(out / "model.zip")
     finally:
         venv.close()
         held.close()
+        val.close()
     with open(out / "curve.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["wall_s", "env_steps", "heldout_j"])
+        w = csv.DictWriter(f, fieldnames=["wall_s", "env_steps", "validation_j", "heldout_j"])
         w.writeheader()
         w.writerows(curve)
-    _plot(curve, passive, algo, out / "learning_curve.png")
+    _plot(curve, passive, algo, out / "learning_curve.png", best["at"])
     results: dict[str, Any] = {
         "algo": algo,
         "minutes": minutes,
@@ -372,8 +460,16 @@ def train(
         "seed": seed,
         "heldout_cars": heldout_cars,
         "heldout_seed": heldout_seed(seed),
+        "validation_cars": validation_cars,
+        "validation_seed": validation_seed(seed),
+        # the chosen actor (best validation J̄): its held-out J̄, when and after how many steps
         "heldout_j": final,
-        "best_heldout_j": min((r["heldout_j"] for r in curve), default=final),
+        "validation_j": chosen["validation_j"],
+        "chosen_at_s": chosen["wall_s"],
+        "chosen_at_steps": int(chosen["env_steps"]),
+        "last_heldout_j": curve[-1]["heldout_j"],
+        # hindsight only: the held-out roads choose nothing
+        "best_heldout_j": min(r["heldout_j"] for r in curve),
         "passive_j": passive,
         "hyperparameters": {k: v for k, v in hp.items()},
         "config": cfg,
@@ -383,7 +479,7 @@ def train(
         # the same number from the Rust evaluator, on the exported file
         args = [train_bin, "evaluate", "--policy", str(out / "policy.bin")]
         args += ["--config", str(config_file)] if config_file else []
-        for s_ in (*DEFAULT_SETS, *sets):
+        for s_ in (*DEFAULT_SETS, *sets, f"sim.substeps={cfg['sim']['substeps']}"):
             args += ["--set", s_]
         args += ["--cars", str(heldout_cars), "--seed", str(heldout_seed(seed)), "--json"]
         p = subprocess.run(args, capture_output=True, text=True, timeout=600)
@@ -406,6 +502,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--envs", type=int, help="cars stepped together (default per algorithm)")
     ap.add_argument("--eval-every", type=float, default=30.0, help="seconds between held-out evaluations")
     ap.add_argument("--heldout-cars", type=int, default=64)
+    ap.add_argument("--validation-cars", type=int, default=64,
+                    help="cars on the validation roads that choose the kept actor (default 64)")
     ap.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     ap.add_argument("--hp", action="append", default=[], metavar="KEY=JSON",
                     help="override a hyperparameter, e.g. --hp learning_rate=1e-3 (repeatable)")
@@ -416,8 +514,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for kv in a.hp:
         k, _, v = kv.partition("=")
         over[k] = json.loads(v)
-    r = train(a.algo, a.minutes, a.out, a.config, a.set, a.seed, a.envs, a.eval_every, a.heldout_cars, over,
-              a.threads, a.quiet)
+    r = train(a.algo, a.minutes, a.out, a.config, a.set, a.seed, a.envs, a.eval_every, a.heldout_cars,
+              a.validation_cars, over, a.threads, a.quiet)
     print(json.dumps({k: r[k] for k in ("algo", "heldout_j", "passive_j", "env_steps", "wall_s")}))
     return 0
 

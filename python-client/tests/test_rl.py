@@ -30,7 +30,8 @@ def test_exported_actor_acts_as_sb3_deterministic(algo: str) -> None:
     network, 5e-7 / 7e-7 for SAC's 256-256 and TD3's 400-300 ReLU actors)."""
     venv = HalfCarVecEnv(num_envs=4, config=CONFIG)
     try:
-        model = rl.make_model(algo, venv, 0, rl.HYPERPARAMETERS[algo])
+        hp = {**rl.HYPERPARAMETERS[algo], **({"batch_size": 256} if algo == "ppo" else {})}  # 4 cars' rollout
+        model = rl.make_model(algo, venv, 0, hp)
         with torch.no_grad():
             # tanh layers driven into saturation (PPO: weights tripled, its output layer, which
             # starts at 0.01 of the others' scale, by 100 more); ReLU actors as initialised with
@@ -67,9 +68,13 @@ def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path, algo: str
     # and never the held-out roads' choice
     with open(out / "curve.csv") as f:
         curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
-    at = min(range(len(curve)), key=lambda i: curve[i]["validation_j"])
-    assert res["validation_j"] == curve[at]["validation_j"] and res["heldout_j"] == curve[at]["heldout_j"]
+    # the candidates in order: each evaluation's actor, then (PPO) its parameter average
+    kinds = [("actor", "")] + ([("average", "avg_")] if "avg_validation_j" in curve[0] else [])
+    cands = [(c[p + "validation_j"], i, k, c[p + "heldout_j"]) for i, c in enumerate(curve) for k, p in kinds]
+    vj, at, kind, hj = min(cands, key=lambda c: c[0])
+    assert (res["validation_j"], res["chosen_actor"], res["heldout_j"]) == (vj, kind, hj)
     assert res["chosen_at_s"] == curve[at]["wall_s"] and res["last_heldout_j"] == curve[-1]["heldout_j"]
+    assert (len(kinds) == 2) == (rl.HYPERPARAMETERS[algo].get("average") is not None)
     assert res["validation_seed"] != res["heldout_seed"]
     pf = PolicyFile.read(out / "policy.bin")
     assert pf.trained_by == f"sb3/{algo}" and pf.observation == "full" and pf.mode == "active"
@@ -121,7 +126,7 @@ def test_the_result_is_the_actor_best_on_the_validation_roads(tmp_path: Path, mo
     out = tmp_path / "ppo"
     sets = ["sim.duration=2.0", "sim.warmup=0.5"]
     r = rl.train("ppo", 0.1, out, sets=sets, heldout_cars=4, validation_cars=4, eval_every=1.0, envs=8,
-                 quiet=True, overrides={"n_steps": 32, "batch_size": 128})
+                 quiet=True, overrides={"n_steps": 32, "batch_size": 128, "average": None})
     with open(out / "curve.csv") as f:
         curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
     assert len(curve) >= 4 and [c["validation_j"] for c in curve[:3]] == [1.0, 0.5, 0.9]
@@ -132,6 +137,35 @@ def test_the_result_is_the_actor_best_on_the_validation_roads(tmp_path: Path, mo
         pytest.skip("halfcar-train is not built (cargo build -p halfcar-trainer)")
     # policy.bin is the chosen actor: the Rust evaluator gives its held-out J̄
     assert r["rust_evaluate_j"] == curve[1]["heldout_j"], (r.get("rust_evaluate_j"), r.get("rust_evaluate_error"))
+
+
+def test_the_result_can_be_the_parameter_average(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """As above with PPO's running average of the actor's parameters: the validation roads score
+    the average best at the first evaluation after the untrained one (each evaluation scores the
+    actor, then the average); the exported file must be that average."""
+    from halfcar_gym.neuro import validation_seed
+
+    real = rl.Roads.j
+    script = iter([1.0, 0.9, 0.5])  # untrained actor; then the first evaluation's actor, average
+
+    def j(self: rl.Roads, act: object) -> float:
+        if self.seed == validation_seed(0):
+            return next(script, 0.9)
+        return real(self, act)
+
+    monkeypatch.setattr(rl.Roads, "j", j)
+    out = tmp_path / "ppo"
+    r = rl.train("ppo", 0.1, out, sets=["sim.duration=2.0", "sim.warmup=0.5"], heldout_cars=4, validation_cars=4,
+                 eval_every=1.0, envs=8, quiet=True, overrides={"n_steps": 32, "batch_size": 128, "average": 0.9})
+    with open(out / "curve.csv") as f:
+        curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    assert [(c["validation_j"], c["avg_validation_j"]) for c in curve[:3]] == [(1.0, 1.0), (0.9, 0.5), (0.9, 0.9)]
+    assert r["chosen_actor"] == "average" and r["chosen_at_s"] == curve[1]["wall_s"]
+    # the average is not the actor: after a second of updates they score otherwise
+    assert r["heldout_j"] == curve[1]["avg_heldout_j"] != curve[1]["heldout_j"]
+    if find_train_binary() is None:
+        pytest.skip("halfcar-train is not built (cargo build -p halfcar-trainer)")
+    assert r["rust_evaluate_j"] == curve[1]["avg_heldout_j"], (r.get("rust_evaluate_j"), r.get("rust_evaluate_error"))
 
 
 def test_linear_decay_follows_the_wall_clock_budget(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -157,5 +191,7 @@ def test_bad_arguments_name_the_option(tmp_path: Path) -> None:
         rl.train("ppo", 1.0, tmp_path, overrides={"action_repeat": 0})
     with pytest.raises(ValueError, match="--validation-cars 0 is out of range"):
         rl.train("ppo", 1.0, tmp_path, validation_cars=0)
+    with pytest.raises(ValueError, match="hyperparameter average = 1.5 is out of range"):
+        rl.train("ppo", 1.0, tmp_path, overrides={"average": 1.5})
     with pytest.raises(ValueError, match="lr_schedule = 'cosine' is out of range"):
         rl.make_model("ppo", None, 0, {**rl.HYPERPARAMETERS["ppo"], "lr_schedule": "cosine"})

@@ -22,18 +22,22 @@ trainer's evaluator, bit for bit. So an RL J̄ and a GA J̄ are the same number 
 The policy kept is chosen as the GA chooses its champion: at each evaluation the actor is also
 scored on ``--validation-cars`` validation roads (from ``validation_seed(seed)``, disjoint from
 the training and held-out roads), and the actor with the best validation J̄ is the run's result,
-whose held-out J̄ is reported. The held-out roads never choose anything (their curve is shown, and
-its minimum is recorded as hindsight only).
+whose held-out J̄ is reported. With the ``average`` hyperparameter (``--hp average=0.98``; off by
+default) a running average of the policy's parameters, updated after every update with that
+decay (the last ~50 updates), is a second candidate at each evaluation, scored and chosen the
+same way. The held-out roads never choose anything (their curve is shown, and its minimum is
+recorded as hindsight only).
 
 Writes into ``--out``: ``policy.bin`` + ``policy.json`` (the chosen actor: ``halfcar-train evaluate``,
 ``report``, ``benchmark`` and ``export-fmu`` take it), ``curve.csv`` (wall time, env steps,
-validation and held-out J̄ per evaluation), ``learning_curve.png``, ``results.json`` (algorithm,
-hyperparameters, the chosen actor's held-out J̄ and when it was taken, the last actor's, the
+validation and held-out J̄ per evaluation, and the average's as ``avg_…``), ``learning_curve.png``,
+``results.json`` (algorithm, hyperparameters, the chosen candidate's held-out J̄, which one it was
+— ``chosen_actor``: ``actor`` or ``average`` — and when it was taken, the last actor's, the
 passive car's J̄ on the same roads, ``halfcar-train evaluate``'s J̄ of the exported file when the
 binary is built) and SB3's ``model.zip`` (the chosen actor's model).
 
 Hyperparameters (:data:`HYPERPARAMETERS`): PPO's are the rl-baselines3-zoo continuous-control
-defaults with 32 cars, a smaller initial action noise and the zoo's linear learning-rate decay
+defaults with 32 cars, a smaller initial action noise, the zoo's linear learning-rate decay
 (``lin_3e-4``) — over the wall-clock budget here, since the budget is time, not steps; SAC's and
 TD3's are stable-baselines3's own defaults with each action held for two control periods (the
 README's RL section lists the variants tried with their scores).
@@ -74,13 +78,19 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "learning_rate": 3e-4,
         # decays linearly to 0 at the deadline: with a constant rate PPO reached its best
         # held-out J̄ (0.758, `full` observation) at 3 minutes and drifted to 0.820 by 10;
-        # decaying, 0.7405 at 10
+        # decaying, 0.7405 at 10. (Rollouts of 8192 in minibatches of 4096 at 1e-3 run 1.8x the
+        # env steps per second, 18.0 k against 10.3 k, but settle near 0.75 by 3 minutes and
+        # stay there: 0.7475 / 0.7493 on seeds 0 / 1 against this rate's 0.7405 / 0.7454.)
         "lr_schedule": "linear",
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
         "ent_coef": 0.0,
         "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0},
+        # no running average of the parameters as a second candidate (`--hp average=0.98`): it
+        # beat the actor while the rate was high (at 8 of 10 evaluations at 1e-3, by up to
+        # 0.009) but not at this rate (4 of 10, seed 1), and the decayed rate's last actors win
+        "average": None,
     },
     "sac": {
         # SB3's SAC defaults (ReLU, 256-256, learning_starts 100): measured 0.90-0.97 in 3 min,
@@ -287,7 +297,8 @@ def make_model(algo: str, venv: Any, seed: int, hp: dict[str, Any], clock: WallC
 
 
 #: Hyperparameters of :data:`HYPERPARAMETERS` that the driver reads itself (not SB3's).
-LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive", "activation", "lr_schedule", "action_repeat")
+LOCAL_KEYS = ("envs", "action_noise_sigma", "start_passive", "activation", "lr_schedule", "action_repeat",
+              "average")
 
 
 class Roads:
@@ -306,7 +317,7 @@ class Roads:
         self.env.close()
 
 
-def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path, chosen: int) -> None:
+def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path, chosen: int, chosen_j: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -320,13 +331,17 @@ def _plot(curve: list[dict[str, float]], passive: float, algo: str, out: Path, c
     for ax, x, lab in [(axes[0], t, "wall time (min)"), (axes[1], s, "env steps (millions of car-steps)")]:
         ax.plot(x, j, marker="o", ms=3, label=f"{algo.upper()} (deterministic actor), held-out roads")
         ax.plot(x, v, color="0.6", lw=1, label="the same on validation roads (chooses the result)")
-        ax.plot([x[chosen]], [j[chosen]], marker="*", ms=12, color="C3", ls="none", label="chosen actor")
+        if "avg_heldout_j" in curve[0]:
+            ax.plot(x, [r["avg_heldout_j"] for r in curve], marker=".", ms=3, color="C2", lw=1,
+                    label="the actor's parameter average, held-out roads")
+        ax.plot([x[chosen]], [chosen_j], marker="*", ms=12, color="C3", ls="none", label="chosen actor")
         ax.axhline(passive, color="0.3", ls="--", lw=1, label="passive car")
         ax.set_xlabel(lab)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("J̄ (1 = linear passive car)")
-    finite = [x for x in j + v if np.isfinite(x) and x < DIVERGED_J] + [passive]
-    axes[0].set_ylim(0.5, min(max(finite) * 1.1, 3.0))
+    a = [r.get("avg_heldout_j", np.nan) for r in curve]
+    finite = [x for x in j + v + a if np.isfinite(x) and x < DIVERGED_J] + [passive]
+    axes[0].set_ylim(max(0.0, min(finite) - 0.05), min(max(finite) * 1.1, 3.0))
     axes[1].legend(loc="upper right")
     fig.suptitle(f"halfcar RL: {algo.upper()} learning curve (the validation roads choose, the held-out roads score)")
     fig.tight_layout()
@@ -364,14 +379,17 @@ def train(
         raise ValueError(f"--minutes {minutes} is out of range: > 0")
     if not (validation_cars >= 1):
         raise ValueError(f"--validation-cars {validation_cars} is out of range: at least 1")
-    if threads:
-        torch.set_num_threads(threads)
     cfg = effective_config(config_file, [*DEFAULT_SETS, *sets])
     hp = json.loads(json.dumps(HYPERPARAMETERS[algo]))
     hp.update(overrides or {})
+    if threads:
+        torch.set_num_threads(threads)
     repeat = hp.get("action_repeat", 1)
     if not (isinstance(repeat, int) and 1 <= repeat <= 100):
         raise ValueError(f"hyperparameter action_repeat = {repeat!r} is out of range: an integer from 1 to 100")
+    decay = hp.get("average")
+    if decay is not None and not (isinstance(decay, (int, float)) and 0.0 < decay < 1.0):
+        raise ValueError(f"hyperparameter average = {decay!r} is out of range: a decay > 0 and < 1, or null")
     # the agent's action is held for `repeat` of the problem's control periods: its control
     # period, in training, on the validation and held-out roads and in the exported file
     cfg["sim"]["substeps"] = int(cfg["sim"]["substeps"]) * repeat
@@ -387,19 +405,48 @@ def train(
     model = make_model(algo, venv, seed, hp, budget)
     curve: list[dict[str, float]] = []
     t0, deadline = budget.t0, budget.deadline
-    # the actor with the best validation J̄ so far: (its curve index, its parameters)
+    # the candidate with the best validation J̄ so far: its curve index, kind ("actor" or
+    # "average"), validation J̄ and parameters
     best: dict[str, Any] = {}
+
+    def snapshot() -> dict[str, Any]:
+        return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
 
     def evaluate() -> tuple[float, float]:
         pol = policy_file(model, algo, cfg, obs_names, obs_scales, seed, float("nan")).policy()
         pol.adapt_to(obs_scales)
         return val.j(pol.act), held.j(pol.act)
 
+    # the running average of the policy's parameters (hyperparameter `average`: its decay per
+    # update), a second candidate at every evaluation
+    avg: dict[str, Any] = {}
+
+    def update_average() -> None:
+        cur = model.policy.state_dict()
+        if not avg:
+            avg.update(snapshot())
+            return
+        with torch.no_grad():
+            for k, v in cur.items():
+                if v.dtype.is_floating_point:
+                    avg[k].mul_(decay).add_(v.detach(), alpha=1.0 - decay)
+
+    def evaluate_average() -> tuple[float, float]:
+        cur = snapshot()
+        model.policy.load_state_dict(avg)
+        try:
+            return evaluate()
+        finally:
+            model.policy.load_state_dict(cur)
+
     def record(row: dict[str, float]) -> None:
+        """Appends an evaluation; the candidate (the actor or its average) with the best
+        validation J̄ so far becomes the run's result."""
         curve.append(row)
-        if not best or row["validation_j"] < curve[best["at"]]["validation_j"]:
-            best["at"] = len(curve) - 1
-            best["state"] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+        for kind, key in (("actor", "validation_j"), ("average", "avg_validation_j")):
+            if key in row and (not best or row[key] < best["validation_j"]):
+                best.update(at=len(curve) - 1, kind=kind, validation_j=row[key])
+                best["state"] = snapshot() if kind == "actor" else {k: v.clone() for k, v in avg.items()}
 
     class Clock(BaseCallback):
         def __init__(self) -> None:
@@ -412,22 +459,35 @@ def train(
             if now >= self.next_eval or now >= deadline:
                 e0 = time.monotonic()
                 vj, j = evaluate()
-                self.eval_time += time.monotonic() - e0
                 row = {"wall_s": now - t0, "env_steps": float(self.num_timesteps), "validation_j": vj, "heldout_j": j}
+                if avg:
+                    row["avg_validation_j"], row["avg_heldout_j"] = evaluate_average()
+                self.eval_time += time.monotonic() - e0
                 record(row)
                 if not quiet:
+                    tail = f"  average: {row['avg_validation_j']:.4f} / {row['avg_heldout_j']:.4f}" if avg else ""
                     print(
                         f"[{algo}] {row['wall_s']:7.1f} s  {self.num_timesteps / 1e6:7.3f} M steps  "
-                        f"validation J̄ {vj:.4f}  held-out J̄ {j:.4f}  (passive {passive:.4f})",
+                        f"validation J̄ {vj:.4f}  held-out J̄ {j:.4f}{tail}  (passive {passive:.4f})",
                         flush=True,
                     )
                 self.next_eval = time.monotonic() + eval_every
             return now < deadline
 
+        def _on_rollout_start(self) -> None:
+            # after each update (PPO: each rollout's epochs; SAC/TD3: each train_freq's steps)
+            if decay is not None:
+                update_average()
+
     clock = Clock()
     # the untrained actor first: the curve starts where learning starts
+    if decay is not None:
+        update_average()
     vj, j = evaluate()
-    record({"wall_s": 0.0, "env_steps": 0.0, "validation_j": vj, "heldout_j": j})
+    row0 = {"wall_s": 0.0, "env_steps": 0.0, "validation_j": vj, "heldout_j": j}
+    if avg:
+        row0["avg_validation_j"], row0["avg_heldout_j"] = vj, j  # the same parameters
+    record(row0)
     budget.start()  # the budget, and the learning rate's decay over it, start with learning
     t0, deadline = budget.t0, budget.deadline
     clock.next_eval = t0 + eval_every
@@ -437,7 +497,7 @@ def train(
         steps = int(model.num_timesteps)
         model.policy.load_state_dict(best["state"])
         chosen = curve[best["at"]]
-        final = chosen["heldout_j"]
+        final = chosen["heldout_j" if best["kind"] == "actor" else "avg_heldout_j"]
         pf = policy_file(model, algo, cfg, obs_names, obs_scales, seed, final, [Score("passive", cfg["observation"], passive)])
         pf.save(out / "policy.bin")
         model.save(out / "model.zip")
@@ -446,10 +506,12 @@ def train(
         held.close()
         val.close()
     with open(out / "curve.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["wall_s", "env_steps", "validation_j", "heldout_j"])
+        cols = ["wall_s", "env_steps", "validation_j", "heldout_j"]
+        cols += ["avg_validation_j", "avg_heldout_j"] if decay is not None else []
+        w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         w.writerows(curve)
-    _plot(curve, passive, algo, out / "learning_curve.png", best["at"])
+    _plot(curve, passive, algo, out / "learning_curve.png", best["at"], final)
     results: dict[str, Any] = {
         "algo": algo,
         "minutes": minutes,
@@ -464,12 +526,13 @@ def train(
         "validation_seed": validation_seed(seed),
         # the chosen actor (best validation J̄): its held-out J̄, when and after how many steps
         "heldout_j": final,
-        "validation_j": chosen["validation_j"],
+        "validation_j": best["validation_j"],
+        "chosen_actor": best["kind"],
         "chosen_at_s": chosen["wall_s"],
         "chosen_at_steps": int(chosen["env_steps"]),
         "last_heldout_j": curve[-1]["heldout_j"],
         # hindsight only: the held-out roads choose nothing
-        "best_heldout_j": min(r["heldout_j"] for r in curve),
+        "best_heldout_j": min(min(r["heldout_j"], r.get("avg_heldout_j", np.inf)) for r in curve),
         "passive_j": passive,
         "hyperparameters": {k: v for k, v in hp.items()},
         "config": cfg,

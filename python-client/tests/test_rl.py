@@ -108,27 +108,33 @@ def test_short_run_writes_a_policy_the_rust_tools_take(tmp_path: Path, algo: str
     assert len(rows) == 3 and rows[2].startswith(str(out / "policy.bin")), rows[:3]
 
 
-def test_the_result_is_the_actor_best_on_the_validation_roads(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The validation roads' J̄ is scripted (best at the first evaluation after the untrained
-    actor's); the held-out roads score for real: the exported file must be that actor, not the
-    last one."""
+def _scripted_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, script: list[float], average: float | None):
+    """A short PPO run whose validation J̄ are ``script`` (in the order the driver asks for them,
+    then 0.9), the held-out roads scoring for real; returns results.json and curve.csv."""
     from halfcar_gym.neuro import validation_seed
 
     real = rl.Roads.j
-    script = iter([1.0, 0.5])
+    values = iter(script)
 
     def j(self: rl.Roads, act: object) -> float:
         if self.seed == validation_seed(0):
-            return next(script, 0.9)
+            return next(values, 0.9)
         return real(self, act)
 
     monkeypatch.setattr(rl.Roads, "j", j)
     out = tmp_path / "ppo"
-    sets = ["sim.duration=2.0", "sim.warmup=0.5"]
-    r = rl.train("ppo", 0.1, out, sets=sets, heldout_cars=4, validation_cars=4, eval_every=1.0, envs=8,
-                 quiet=True, overrides={"n_steps": 32, "batch_size": 128, "average": None})
+    r = rl.train("ppo", 0.1, out, sets=["sim.duration=2.0", "sim.warmup=0.5"], heldout_cars=4, validation_cars=4,
+                 eval_every=1.0, envs=8, quiet=True, overrides={"n_steps": 32, "batch_size": 128, "average": average})
     with open(out / "curve.csv") as f:
         curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    return r, curve
+
+
+def test_the_result_is_the_actor_best_on_the_validation_roads(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The validation roads' J̄ is scripted (best at the first evaluation after the untrained
+    actor's); the held-out roads score for real: the exported file must be that actor, not the
+    last one."""
+    r, curve = _scripted_run(tmp_path, monkeypatch, [1.0, 0.5], None)
     assert len(curve) >= 4 and [c["validation_j"] for c in curve[:3]] == [1.0, 0.5, 0.9]
     assert r["heldout_j"] == curve[1]["heldout_j"] and r["chosen_at_s"] == curve[1]["wall_s"]
     # the actor learnt on after it: the last one scores otherwise on the held-out roads
@@ -140,25 +146,11 @@ def test_the_result_is_the_actor_best_on_the_validation_roads(tmp_path: Path, mo
 
 
 def test_the_result_can_be_the_parameter_average(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """As above with PPO's running average of the actor's parameters: the validation roads score
-    the average best at the first evaluation after the untrained one (each evaluation scores the
+    """As above with a running average of the actor's parameters: the validation roads score the
+    average best at the first evaluation after the untrained one (each evaluation scores the
     actor, then the average); the exported file must be that average."""
-    from halfcar_gym.neuro import validation_seed
-
-    real = rl.Roads.j
-    script = iter([1.0, 0.9, 0.5])  # untrained actor; then the first evaluation's actor, average
-
-    def j(self: rl.Roads, act: object) -> float:
-        if self.seed == validation_seed(0):
-            return next(script, 0.9)
-        return real(self, act)
-
-    monkeypatch.setattr(rl.Roads, "j", j)
-    out = tmp_path / "ppo"
-    r = rl.train("ppo", 0.1, out, sets=["sim.duration=2.0", "sim.warmup=0.5"], heldout_cars=4, validation_cars=4,
-                 eval_every=1.0, envs=8, quiet=True, overrides={"n_steps": 32, "batch_size": 128, "average": 0.9})
-    with open(out / "curve.csv") as f:
-        curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    # the untrained actor; then the first evaluation's actor and its average
+    r, curve = _scripted_run(tmp_path, monkeypatch, [1.0, 0.9, 0.5], 0.9)
     assert [(c["validation_j"], c["avg_validation_j"]) for c in curve[:3]] == [(1.0, 1.0), (0.9, 0.5), (0.9, 0.9)]
     assert r["chosen_actor"] == "average" and r["chosen_at_s"] == curve[1]["wall_s"]
     # the average is not the actor: after a second of updates they score otherwise

@@ -87,9 +87,9 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "clip_range": 0.2,
         "ent_coef": 0.0,
         "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0},
-        # no running average of the parameters as a second candidate (`--hp average=0.98`): it
-        # beat the actor while the rate was high (at 8 of 10 evaluations at 1e-3, by up to
-        # 0.009) but not at this rate (4 of 10, seed 1), and the decayed rate's last actors win
+        # no running average of the parameters as a second candidate (`--hp average=0.98`):
+        # paired with the actor it was better at 9 of 10 evaluations at 1e-3 on seed 1 but at 5
+        # of 10 on seed 0, and at 5 of 10 at this rate, where the decayed rate's last actor wins
         "average": None,
     },
     "sac": {

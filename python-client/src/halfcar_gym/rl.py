@@ -409,8 +409,8 @@ def train(
     # "average"), validation J̄ and parameters
     best: dict[str, Any] = {}
 
-    def snapshot() -> dict[str, Any]:
-        return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+    def clone(state: dict[str, Any]) -> dict[str, Any]:
+        return {k: v.detach().clone() for k, v in state.items()}
 
     def evaluate() -> tuple[float, float]:
         pol = policy_file(model, algo, cfg, obs_names, obs_scales, seed, float("nan")).policy()
@@ -424,7 +424,7 @@ def train(
     def update_average() -> None:
         cur = model.policy.state_dict()
         if not avg:
-            avg.update(snapshot())
+            avg.update(clone(cur))
             return
         with torch.no_grad():
             for k, v in cur.items():
@@ -432,7 +432,7 @@ def train(
                     avg[k].mul_(decay).add_(v.detach(), alpha=1.0 - decay)
 
     def evaluate_average() -> tuple[float, float]:
-        cur = snapshot()
+        cur = clone(model.policy.state_dict())
         model.policy.load_state_dict(avg)
         try:
             return evaluate()
@@ -446,7 +446,7 @@ def train(
         for kind, key in (("actor", "validation_j"), ("average", "avg_validation_j")):
             if key in row and (not best or row[key] < best["validation_j"]):
                 best.update(at=len(curve) - 1, kind=kind, validation_j=row[key])
-                best["state"] = snapshot() if kind == "actor" else {k: v.clone() for k, v in avg.items()}
+                best["state"] = clone(model.policy.state_dict() if kind == "actor" else avg)
 
     class Clock(BaseCallback):
         def __init__(self) -> None:
@@ -460,12 +460,12 @@ def train(
                 e0 = time.monotonic()
                 vj, j = evaluate()
                 row = {"wall_s": now - t0, "env_steps": float(self.num_timesteps), "validation_j": vj, "heldout_j": j}
-                if avg:
+                if decay is not None:
                     row["avg_validation_j"], row["avg_heldout_j"] = evaluate_average()
                 self.eval_time += time.monotonic() - e0
                 record(row)
                 if not quiet:
-                    tail = f"  average: {row['avg_validation_j']:.4f} / {row['avg_heldout_j']:.4f}" if avg else ""
+                    tail = "" if decay is None else f"  average: {row['avg_validation_j']:.4f} / {row['avg_heldout_j']:.4f}"
                     print(
                         f"[{algo}] {row['wall_s']:7.1f} s  {self.num_timesteps / 1e6:7.3f} M steps  "
                         f"validation J̄ {vj:.4f}  held-out J̄ {j:.4f}{tail}  (passive {passive:.4f})",
@@ -485,7 +485,7 @@ def train(
         update_average()
     vj, j = evaluate()
     row0 = {"wall_s": 0.0, "env_steps": 0.0, "validation_j": vj, "heldout_j": j}
-    if avg:
+    if decay is not None:
         row0["avg_validation_j"], row0["avg_heldout_j"] = vj, j  # the same parameters
     record(row0)
     budget.start()  # the budget, and the learning rate's decay over it, start with learning

@@ -108,10 +108,7 @@ def _plain_xoshiro(state: list[int], n: int) -> tuple[list[int], list[int]]:
 
 def test_the_bulk_generator_is_the_plain_one_draw_for_draw() -> None:
     """Rng draws in blocks of lanes (GF(2) jumps); the sequence and the state after any number of
-    draws (a checkpoint) are the plain generator's, across block boundaries, and the vectorised
-    mutation consumes the draws the per-gene loop would."""
-    import math
-
+    draws (a checkpoint) are the plain generator's, across block boundaries."""
     from halfcar_gym.neuro import _LANES, _STEPS
 
     block = _LANES * _STEPS
@@ -121,20 +118,123 @@ def test_the_bulk_generator_is_the_plain_one_draw_for_draw() -> None:
         want, state = _plain_xoshiro(Rng(3).s, k)
         assert first == want and r.s == state, k
         assert Rng(state=r.s).next_u64() == r.next_u64(), k
+    r = Rng(3)
+    x, u = r.ahead(10)
+    r.skip(7)
+    assert r.s == _plain_xoshiro(Rng(3).s, 7)[1] and r.next_u64() == int(x[7])
+
+
+def _evolve_one_draw_at_a_time(cfg: GaConfig, pop: list[list], fitness: list[float], rng: Rng, g: int) -> list[list]:
+    """``ga::Ga::evolve`` transcribed line by line with the scalar draws (the reference of the
+    vectorised breeding)."""
+    import math
+
+    from halfcar_gym.neuro import ranking
+
+    n = len(pop)
+
+    def select() -> int:
+        if cfg.selection[0] == "roulette":
+            slots = [f if f > 0.0 else 0.0 for f in fitness]  # Rust's f.max(0.0): 0 for NaN
+            total = 0.0
+            for f in slots:
+                total += f
+            if math.isnan(total) or total <= 0.0:
+                return rng.below(n)
+            r = rng.uniform() * total
+            for i, f in enumerate(slots):
+                r -= f
+                if r < 0.0:
+                    return i
+            return n - 1
+        best = rng.below(n)
+        for _ in range(1, cfg.selection[1]):
+            c = rng.below(n)
+            if fitness[c] > fitness[best]:
+                best = c
+        return best
+
+    real = cfg.encoding[0] == "real"
+    sigma = cfg.sigma(g)
+    nxt = [list(pop[i]) for i in ranking(fitness)[: cfg.elites]]
+    while len(nxt) < n:
+        pa = select()
+        pb = select()
+        a, b = list(pop[pa]), list(pop[pb])
+        cross = rng.chance(cfg.crossover_prob)
+        if real:
+            if cross:
+                for i in range(len(a)):
+                    if rng.next_u64() & 1 == 1:
+                        a[i], b[i] = b[i], a[i]
+            for ch in (a, b):
+                for i in range(len(ch)):
+                    if rng.chance(cfg.mutation_prob):
+                        ch[i] += sigma * rng.normal()
+        else:
+            if cross and len(a) >= 2:
+                cut = 1 + rng.below(len(a) - 1)
+                a[cut:], b[cut:] = b[cut:], a[cut:]
+            for ch in (a, b):
+                for i in range(len(ch)):
+                    if rng.chance(cfg.mutation_prob):
+                        ch[i] ^= 1
+        nxt.append(a)
+        if len(nxt) < n:
+            nxt.append(b)
+    return nxt
+
+
+def test_a_generation_is_bred_with_the_per_gene_loops_draws() -> None:
+    """The whole-generation breeding (array operations on one pass's draw positions) gives the
+    children and the generator state of the per-pair, per-gene loops of ``ga.rs``, for real and
+    binary genes, tournaments and the roulette (also with NaN, negative and all-zero fitness),
+    odd and even populations, and mutation and crossover chances from 0 to 1."""
     rng = np.random.default_rng(0)
-    for trial in range(50):
-        seed, n, p = int(rng.integers(1 << 62)), int(rng.integers(1, 300)), float(rng.choice([0.01, 0.1, 0.5, 1.0]))
-        a, ref = Rng(seed), Rng(seed)
-        skip = int(rng.integers(0, 3000))
-        a.u64s(skip), ref.u64s(skip)
-        x = rng.normal(size=n)
-        y = [float(v) for v in x]
-        a.mutate_real(x, p, 0.2)
-        for i in range(n):
-            if ref.chance(p):
-                y[i] += 0.2 * ref.normal()
-        assert x.tolist() == y and a.s == ref.s, trial
-    assert math.isfinite(Rng(1).normal())
+    cases = 0
+    for trial in range(160):
+        real = trial % 2 == 0
+        pop_n = int(rng.choice([2, 3, 5, 8, 21, 64]))
+        genes = int(rng.choice([1, 2, 7, 40]))
+        sel = ("roulette",) if trial % 5 == 4 else ("tournament", int(rng.choice([1, 2, 3])))
+        cfg = GaConfig(
+            population=pop_n,
+            generations=5,
+            encoding=("real", 0.3) if real else ("binary", int(rng.choice([1, 4])), -1.0, 1.0),
+            selection=sel,
+            crossover_prob=float(rng.choice([0.0, 0.5, 1.0])),
+            mutation_prob=float(rng.choice([0.0, 0.01, 0.1, 0.5, 1.0])),
+            elites=int(rng.integers(0, min(pop_n, 3))),
+        )
+        seed = int(rng.integers(1 << 62))
+        ga = Ga.new(cfg, genes, seed)
+        ref_pop = [list(c) for c in ga.population]
+        ref_rng = Rng(state=ga.rng.s)
+        for g in range(3):
+            fit = rng.normal(size=pop_n).tolist()
+            if trial % 7 == 3:
+                fit[int(rng.integers(pop_n))] = float("nan")
+            if trial % 11 == 5:
+                fit = [0.0] * pop_n
+            ref_pop = _evolve_one_draw_at_a_time(cfg, ref_pop, fit, ref_rng, g)
+            ga.evolve(fit)
+            got = np.asarray(ga.population).tolist()
+            if not real:
+                got = [[int(v) for v in c] for c in got]
+            assert got == ref_pop and ga.rng.s == ref_rng.s, (trial, g, cfg)
+            cases += 1
+    assert cases == 480
+    # and a generation larger than one block of draws (the buffer is extended and re-planned)
+    from halfcar_gym.neuro import _LANES, _STEPS
+
+    cfg = GaConfig(population=64, mutation_prob=1.0, crossover_prob=1.0)
+    genes = _LANES * _STEPS // 40
+    ga = Ga.new(cfg, genes, 9)
+    ref_pop, ref_rng = [list(c) for c in ga.population], Rng(state=ga.rng.s)
+    fit = rng.normal(size=64).tolist()
+    ga.evolve(fit)
+    assert np.asarray(ga.population).tolist() == _evolve_one_draw_at_a_time(cfg, ref_pop, fit, ref_rng, 0)
+    assert ga.rng.s == ref_rng.s
 
 
 def test_ga_keeps_elites_and_is_deterministic() -> None:
@@ -146,9 +246,9 @@ def test_ga_keeps_elites_and_is_deterministic() -> None:
             g = ga.decoded()
             fit = [-float(np.sum((x - 0.5) ** 2)) for x in g]
             order = np.argsort(fit, kind="stable")[::-1]
-            best = ga.population[int(order[0])]
+            best = list(ga.population[int(order[0])])
             ga.evolve(fit)
-            assert ga.population[0] == best
+            assert list(ga.population[0]) == best
         return ga.decoded()
 
     assert np.array_equal(run(5), run(5))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
+from bisect import bisect_left
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -72,7 +73,7 @@ def _xoshiro_step(s: list[int]) -> list[int]:
 
 #: :class:`Rng` draws ``_LANES × _STEPS`` values at a time: ``_LANES`` consecutive stretches of
 #: ``_STEPS`` draws, stepped side by side
-_LANES, _STEPS = 2048, 16
+_LANES, _STEPS = 2048, 64
 _jump_cache: dict[str, Any] = {}
 
 
@@ -142,8 +143,8 @@ class Rng:
     (jumps of the generator, which is linear over GF(2)) and step side by side; the sequence is
     the plain generator's, draw for draw. Once evaluation runs at Rust speed, breeding in pure
     Python was most of a distributed generation. :attr:`s` is the state after the draws taken so
-    far, as if drawn one by one. The GA takes runs of draws at once (:meth:`u64s`,
-    :meth:`uniforms`, :meth:`mutate_real`)."""
+    far, as if drawn one by one. The GA reads a generation's draws at once (:meth:`ahead`) and
+    takes as many as its breeding used (:meth:`skip`)."""
 
     def __init__(self, seed: int = 0, state: Sequence[int] | None = None) -> None:
         if state is not None:
@@ -249,32 +250,15 @@ class Rng:
         self._pos += n
         return v
 
-    def mutate_real(self, x: np.ndarray, p: float, sigma: float) -> None:
-        """``for i: if chance(p): x[i] += sigma * normal()`` on the float64 array ``x``, with
-        the same draws: a gene's chance is one draw, a mutated gene's normal the next two."""
-        n = len(x)
-        self._ensure(3 * n)
-        p0 = self._pos
-        u = self._u[p0 : p0 + 3 * n]
-        pos, i = 0, 0
-        draws, genes = [], []
-        for c in np.flatnonzero(u < p).tolist():
-            if c < pos:  # one of the previous mutation's normal draws
-                continue
-            gene = i + (c - pos)
-            if gene >= n:
-                break
-            draws.append(c)
-            genes.append(gene)
-            pos, i = c + 3, gene + 1
-        if draws:
-            d = np.array(draws)
-            u1 = (1.0 - u[d + 1]).tolist()
-            u2 = u[d + 2].tolist()
-            # math's log and cos (the C library's, as Rust's), not numpy's vectorised ones
-            z = [sigma * (math.sqrt(-2.0 * math.log(a)) * math.cos(math.tau * b)) for a, b in zip(u1, u2)]
-            x[genes] += z
-        self._pos = p0 + pos + (n - i)
+    def ahead(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """At least the next ``n`` draws as u64s and as uniforms, without taking them (the
+        arrays may be longer); :meth:`skip` then takes as many as were used."""
+        self._ensure(n)
+        return self._x[self._pos :], self._u[self._pos :]
+
+    def skip(self, n: int) -> None:
+        """Takes ``n`` draws (after :meth:`ahead`)."""
+        self._pos += n
 
     def below(self, n: int) -> int:
         """Uniform integer in ``0..n`` (Lemire's multiply)."""
@@ -375,35 +359,42 @@ def ranking(fitness: Sequence[float]) -> list[int]:
     return sorted(range(len(fitness)), key=lambda i: key[i], reverse=True)
 
 
-def select(selection: tuple, fitness: Sequence[float], rng: Rng) -> int:
-    if selection[0] == "roulette":
-        total = 0.0
-        for f in fitness:  # summed in order, like the Rust iterator (sum() compensates on 3.12+)
-            total += max(f, 0.0)
-        if not total > 0.0:
-            return rng.below(len(fitness))
-        r = rng.uniform() * total
-        for i, f in enumerate(fitness):
-            r -= max(f, 0.0)
-            if r < 0.0:
-                return i
-        return len(fitness) - 1
-    best = rng.below(len(fitness))
-    for _ in range(1, selection[1]):
-        c = rng.below(len(fitness))
-        if fitness[c] > fitness[best]:
-            best = c
-    return best
+def _below(x: np.ndarray, n: int) -> np.ndarray:
+    """``Rng.below(n)`` of each draw in ``x`` (uint64): the high word of ``x · n``, exactly
+    (``n < 2³²``: the two 32-bit halves' products fit 64 bits)."""
+    lo32 = np.uint64(0xFFFF_FFFF)
+    s32 = np.uint64(32)
+    nn = np.uint64(n)
+    return (((x >> s32) * nn + (((x & lo32) * nn) >> s32)) >> s32).astype(np.int64)
+
+
+def _roulette(fitness: Sequence[float], x: int, u: float) -> int:
+    """Roulette selection with its one draw (``x`` as u64, ``u`` as uniform): a uniform integer
+    when no fitness is positive, else the wheel, summed and walked in order as Rust does. A
+    slot is ``f.max(0.0)`` in Rust, which is 0 for NaN (Python's ``max(f, 0.0)`` is NaN)."""
+    slots = [f if f > 0.0 else 0.0 for f in fitness]
+    total = 0.0
+    for f in slots:  # summed in order, like the Rust iterator (sum() compensates on 3.12+)
+        total += f
+    if not total > 0.0:
+        return (x * len(fitness)) >> 64
+    r = u * total
+    for i, f in enumerate(slots):
+        r -= f
+        if r < 0.0:
+            return i
+    return len(fitness) - 1
 
 
 @dataclass
 class Ga:
-    """The population and the generator (``ga::Ga``): everything a checkpoint needs."""
+    """The population and the generator (``ga::Ga``): everything a checkpoint needs.
+    ``population``: the chromosomes, a list of gene lists or a ``(population, genes)`` array."""
 
     config: GaConfig
     genes: int
     generation: int
-    population: list[list]
+    population: Any
     rng: Rng
 
     @classmethod
@@ -423,7 +414,7 @@ class Ga:
 
     def _array(self) -> np.ndarray:
         """The population as a ``(population, genes)`` array, float64 (real genes) or uint8 (bits);
-        kept while ``population`` is the same list (converting 512 × 194 floats costs ~3 ms, and
+        kept while ``population`` is the same object (converting 512 × 194 floats costs ~3 ms, and
         the driver needs the array three times a generation, while the actors wait). Read only."""
         cache = getattr(self, "_cache", None)
         if cache is not None and cache[0] is self.population:
@@ -447,51 +438,162 @@ class Ga:
     def evolve(self, fitness: Sequence[float]) -> None:
         """Breeds the next generation from this one's fitness (higher is better).
 
-        The draws are ``ga::Ga::evolve``'s, in its order: per pair two selections, the crossover
-        chance, then for real genes one bit per gene (swap) if crossing and per gene of each child
-        a mutation chance (and a normal for a mutated gene); for binary genes the cut if crossing
-        and a flip chance per bit of each child. The runs of draws are taken as arrays."""
+        The draws are ``ga::Ga::evolve``'s, in its order. Per pair of children: two selections
+        (a tournament's ``size`` integers, or the roulette's one draw), the crossover chance; for
+        real genes one bit per gene (swap) if crossing, then per gene of child a, then of child b,
+        a mutation chance and for a mutated gene the two uniforms of its normal; for binary genes
+        the cut if crossing and a flip chance per bit of each child. The last pair's second child
+        is bred (its draws taken) even when the population has no room for it.
+
+        Done for the whole generation at once (the driver's breeding is serial work while the
+        actors wait): one Python pass over the pairs finds where each pair's draws start — the
+        only dependence between pairs is how many draws the previous one took, which for real
+        genes is ``2·genes + 2·mutations`` and follows from the mutation chances alone — and the
+        selections, crossovers and mutations are then array operations on those draws."""
         cfg, rng = self.config, self.rng
         n = cfg.population
         if len(fitness) != n:
             raise ValueError(f"{len(fitness)} fitness values for a population of {n}")
         order = ranking(fitness)
-        real = cfg.encoding[0] == "real"
         pop = self._array()
-        length = pop.shape[1]
         nxt = np.empty_like(pop)
         k = cfg.elites
         nxt[:k] = pop[order[:k]]
-        sigma = cfg.sigma(self.generation) if real else 0.0
-        pm = cfg.mutation_prob
-        while k < n:
-            pa = select(cfg.selection, fitness, rng)
-            pb = select(cfg.selection, fitness, rng)
-            a, b = pop[pa].copy(), pop[pb].copy()
-            cross = rng.chance(cfg.crossover_prob)
-            if real:
-                if cross:
-                    swap = (rng.u64s(length) & np.uint64(1)).astype(bool)
-                    a[swap], b[swap] = b[swap], a[swap]
-                # b's per-gene draws follow a's: one walk over both children
-                ab = np.concatenate([a, b])
-                rng.mutate_real(ab, pm, sigma)
-                a, b = ab[:length], ab[length:]
-            else:
-                if cross and length >= 2:
-                    cut = 1 + rng.below(length - 1)
-                    a[cut:], b[cut:] = b[cut:].copy(), a[cut:].copy()
-                flips = (rng.uniforms(2 * length) < pm).astype(np.uint8)
-                a ^= flips[:length]
-                b ^= flips[length:]
-            nxt[k] = a
-            k += 1
-            if k < n:
-                nxt[k] = b
-                k += 1
-        self.population = nxt.tolist()
-        self._cache = (self.population, nxt)
+        pairs = (n - k + 1) // 2
+        if pairs:
+            children, used = self._breed(fitness, pop, pairs)
+            nxt[k:] = children[: n - k]
+            rng.skip(used)
+        self.population = nxt
+        self._cache = (nxt, nxt)
         self.generation += 1
+
+    def _breed(self, fitness: Sequence[float], pop: np.ndarray, pairs: int) -> tuple[np.ndarray, int]:
+        """``2·pairs`` children (a, b of each pair in turn) and the draws they took, from the
+        generator's position (see :meth:`evolve`)."""
+        cfg, rng = self.config, self.rng
+        real = cfg.encoding[0] == "real"
+        length = pop.shape[1]
+        pm, pc = cfg.mutation_prob, cfg.crossover_prob
+        tournament = cfg.selection[0] == "tournament"
+        s = cfg.selection[1] if tournament else 1  # draws per selection
+        # expected draws per pair, then room for chance: on the rare shortfall, more and again
+        per_pair = 2 * s + 1 + pc * (length if real else 1) + 2 * length * ((1 + 2 * pm) if real else 1)
+        need = int(pairs * per_pair * 1.1) + 64 * length + 64
+        while True:
+            x, u = rng.ahead(need)
+            plan = self._plan(x, u, pairs, s, length)
+            if plan is not None:
+                break
+            need *= 2
+        heads, crossed, walks, mpos, mpair, mrank, used = plan
+        sel = heads[:, None] + np.arange(2 * s)  # (pairs, 2s) draw positions of the selections
+        if tournament:
+            f = np.asarray(fitness, dtype=np.float64)
+            cand = _below(x[sel], len(fitness))
+            win = []
+            for half in (cand[:, :s], cand[:, s:]):
+                best = half[:, 0]
+                for t in range(1, s):
+                    c = half[:, t]
+                    best = np.where(f[c] > f[best], c, best)
+                win.append(best)
+            pa, pb = win
+        else:
+            xs, us = x[sel].tolist(), u[sel].tolist()
+            pa = np.array([_roulette(fitness, xs[q][0], us[q][0]) for q in range(pairs)], dtype=np.int64)
+            pb = np.array([_roulette(fitness, xs[q][1], us[q][1]) for q in range(pairs)], dtype=np.int64)
+        a, b = pop[pa], pop[pb]  # copies (fancy indexing)
+        cq = np.flatnonzero(crossed)
+        start = heads[cq] + 2 * s + 1  # the crossing pairs' first draw after the chance
+        if real:
+            swap = np.zeros(a.shape, dtype=bool)
+            if len(cq):
+                swap[cq] = (x[start[:, None] + np.arange(length)] & np.uint64(1)).astype(bool)
+        else:
+            swap = np.zeros(a.shape, dtype=bool)
+            if len(cq) and length >= 2:
+                cut = 1 + _below(x[start], length - 1)
+                swap[cq] = np.arange(length)[None, :] >= cut[:, None]
+        a2 = np.where(swap, b, a)
+        b2 = np.where(swap, a, b)
+        ab = np.concatenate([a2, b2], axis=1)  # (pairs, 2·length): the walk's genes in order
+        if real:
+            if len(mpos):
+                sigma = cfg.sigma(self.generation)
+                gene = mpos - walks[mpair] - 2 * mrank
+                # math's log and cos (the C library's, as Rust's), not numpy's vectorised ones;
+                # the rest are IEEE operations, the same in numpy: sigma · (√(−2 ln u1) · cos(τ u2))
+                u1 = (1.0 - u[mpos + 1]).tolist()
+                tu2 = (math.tau * u[mpos + 2]).tolist()
+                ln = np.fromiter(map(math.log, u1), dtype=np.float64, count=len(u1))
+                cs = np.fromiter(map(math.cos, tu2), dtype=np.float64, count=len(tu2))
+                ab[mpair, gene] += sigma * (np.sqrt(-2.0 * ln) * cs)
+        else:
+            flips = (u[walks[:, None] + np.arange(2 * length)] < pm).astype(np.uint8)
+            ab ^= flips
+        return ab.reshape(2 * pairs, length), used
+
+    def _plan(
+        self, x: np.ndarray, u: np.ndarray, pairs: int, s: int, length: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """Where each pair's draws are, in the buffered draws ``x``/``u`` (None: more needed):
+        its first draw, whether it crosses, where its mutation walk starts, and for real genes
+        the position, pair and rank in its walk of every mutated gene, and the draws taken.
+
+        A walk over ``2·length`` genes from draw ``w`` takes one draw per gene and two more per
+        mutated gene (the normal): the mutated genes are the chain of chances below ``p`` from
+        ``w``, each next one the first at or after three past the previous, and the r-th of them
+        (from 0) at draw ``c`` is gene ``c − w − 2r``; the walk ends at ``w + 2·length + 2m``."""
+        cfg = self.config
+        real = cfg.encoding[0] == "real"
+        pm, pc = cfg.mutation_prob, cfg.crossover_prob
+        avail = len(u)
+        cpos_arr = np.flatnonzero(u < pm) if real else np.zeros(0, dtype=np.int64)
+        ncand = len(cpos_arr)
+        # a sentinel chance past every walk's end, its own successor
+        cpos = cpos_arr.tolist() + [avail + (1 << 62)]
+        succ = np.searchsorted(cpos_arr, cpos_arr + 3).tolist() + [ncand]
+        heads, crossed, walks, counts = [0] * pairs, [False] * pairs, [0] * pairs, [0] * pairs
+        mj: list[int] = []  # candidate index of each mutation, walk after walk
+        take = mj.append
+        h = 0
+        span = 2 * length
+        for q in range(pairs):
+            c = h + 2 * s
+            if c >= avail:
+                return None
+            cross = bool(u[c] < pc)
+            w = c + 1
+            if cross:
+                w += length if real else (1 if length >= 2 else 0)
+            heads[q], crossed[q], walks[q] = h, cross, w
+            end = w + span
+            if real:
+                j = bisect_left(cpos, w)
+                m0 = len(mj)
+                while cpos[j] < end:  # the next mutated gene is before the walk's end
+                    take(j)
+                    end += 2  # its normal's two draws
+                    j = succ[j]
+                counts[q] = len(mj) - m0
+            h = end
+            # every draw of this walk must be buffered (else a chance beyond the buffer is unseen)
+            if h > avail:
+                return None
+        nm = np.array(counts, dtype=np.int64)
+        mq = np.repeat(np.arange(pairs, dtype=np.int64), nm)
+        mr = np.arange(len(mj), dtype=np.int64) - np.repeat(np.cumsum(nm) - nm, nm)
+        mpos = cpos_arr[np.array(mj, dtype=np.int64)] if mj else np.zeros(0, dtype=np.int64)
+        return (
+            np.array(heads, dtype=np.int64),
+            np.array(crossed, dtype=bool),
+            np.array(walks, dtype=np.int64),
+            mpos,
+            mq,
+            mr,
+            h,
+        )
 
     def state(self) -> dict[str, Any]:
         """The checkpoint form: the population as base64 of its little-endian float64 genes (or

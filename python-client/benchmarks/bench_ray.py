@@ -2,15 +2,16 @@
 """Generation throughput of ``python -m halfcar_gym.train_ray`` on Ray against ``halfcar-train
 train`` in-process, measured in the same run: the two are run in turn (A, B, A, B, …) for
 ``--repeats`` rounds at each population, so that a noisy machine slows both alike, and the
-ratio of the medians is reported.
+ratio of the medians is reported. The default population runs the default preset's whole 400
+generations (costs that grow with the run, like rewriting a growing log, show only there).
 
     python-client/.venv/bin/python python-client/benchmarks/bench_ray.py [--repeats 5] [--populations 64,512]
 
 Per run, the seconds per generation are the differences of consecutive ``wall_s`` in ``log.csv``
 (a whole generation: breeding, checkpoint, evaluation; the first generation, which starts the
 workers, and the held-out evaluation at the end are left out), and their median is the run's
-figure. ``train_ray`` runs with ``--actors`` actors of one CPU each on a local Ray cluster of
-``--cpus`` CPUs (each actor's ``halfcar-train worker`` on one thread); ``halfcar-train train``
+figure; their sum (the run's time for those generations) gives the whole-run ratio beside it.
+``train_ray`` runs with ``--actors`` actors of one CPU each on a local Ray cluster of ``--cpus`` CPUs (each actor's ``halfcar-train worker`` on one thread); ``halfcar-train train``
 runs on all cores. Also reported: Ray's overhead per generation (``ray.csv``: the driver's wait
 minus the slowest actor's time) and the driver's breeding time per generation (the Python GA
 port). Prints a Markdown table; ``--json FILE`` writes the rows.
@@ -82,7 +83,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--populations", default="64,512", help="comma-separated GA populations (default preset: 64)")
-    ap.add_argument("--generations", default="30,8", help="generations per run, one per population")
+    ap.add_argument("--generations", default="400,40", help="generations per run, one per population")
     ap.add_argument("--actors", type=int, default=2)
     ap.add_argument("--cpus", type=int, default=os.cpu_count() or 2, help="CPUs of the local Ray cluster")
     ap.add_argument("--json", help="write the rows as JSON")
@@ -105,13 +106,16 @@ def main() -> int:
         backend = RayBackend(a.actors, num_cpus=1)
         try:
             for pop, g in zip(pops, gens):
-                rust, rayw, over = [], [], []
+                rust, rayw, over, rust_sum, ray_sum = [], [], [], [], []
                 with tempfile.TemporaryDirectory() as d:
                     ray_run(backend, pop, 3, Path(d) / "warm")  # actors and workers started
                     for r in range(a.repeats):
-                        rust.append(statistics.median(rust_run(tb, pop, g, Path(d) / f"rust{r}")))
+                        rw_ = rust_run(tb, pop, g, Path(d) / f"rust{r}")
+                        rust.append(statistics.median(rw_))
+                        rust_sum.append(sum(rw_))
                         w, o = ray_run(backend, pop, g, Path(d) / f"ray{r}")
                         rayw.append(statistics.median(w))
+                        ray_sum.append(sum(w))
                         over += o
                         print(
                             f"population {pop}, round {r + 1}: in-process {rust[-1] * 1e3:.1f} ms, "
@@ -130,6 +134,7 @@ def main() -> int:
                         "train_ray_s": rw,
                         "ratio": rr / rw,
                         "ratios_per_round": [x / y for x, y in zip(rust, rayw)],
+                        "whole_run_ratio": statistics.median(x / y for x, y in zip(rust_sum, ray_sum)),
                         "in_process_car_steps_per_s": car_steps / rr,
                         "train_ray_car_steps_per_s": car_steps / rw,
                         "ray_overhead_s": statistics.median(over) if over else None,
@@ -148,15 +153,15 @@ def main() -> int:
     )
     print(
         "| population | halfcar-train train s/gen | train_ray s/gen | train_ray / in-process throughput "
-        "| per round | Ray overhead / gen | Python breeding / gen |"
+        "| per round | whole runs | Ray overhead / gen | Python breeding / gen |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         per = ", ".join(f"{x:.2f}" for x in r["ratios_per_round"])
         oh = f"{r['ray_overhead_s'] * 1e3:.1f} ms" if r["ray_overhead_s"] is not None else "-"
         print(
             f"| {r['population']} | {r['in_process_s']:.4f} | {r['train_ray_s']:.4f} | {100 * r['ratio']:.0f} % "
-            f"| {per} | {oh} | {r['breeding_s'] * 1e3:.1f} ms |"
+            f"| {per} | {100 * r['whole_run_ratio']:.0f} % | {oh} | {r['breeding_s'] * 1e3:.1f} ms |"
         )
     if a.json:
         with open(a.json, "w") as f:

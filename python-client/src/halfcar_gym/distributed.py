@@ -29,13 +29,13 @@ the genes), so a restarted actor needs no re-configuration.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from .errors import HalfCarError, HalfCarTimeoutError
-from .neuro import NativeWorker, Worker
+from .neuro import NativeWorker, Worker, pack_genes
 from .policy import Arch
 
 try:
@@ -125,11 +125,26 @@ class RayBackend:
     def spec(self, config: dict[str, Any]) -> dict[str, Any]:
         return self._get([self.actors[0].spec.remote(config)], "opening an env")[0]
 
-    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> list[float]:
+    def evaluate(
+        self,
+        config: dict[str, Any],
+        arch: Arch,
+        roads: int,
+        genes: np.ndarray,
+        seed: int,
+        while_waiting: Callable[[], None] | None = None,
+    ) -> list[float]:
+        """J̄ per individual, the generation cut into one chunk per actor; ``while_waiting`` runs
+        once every actor has its chunk."""
         t0 = time.perf_counter()
         genes = np.asarray(genes, dtype=np.float64)
         chunks = [c for c in np.array_split(np.arange(len(genes)), len(self.actors)) if len(c)]
-        refs = [a.evaluate.remote(config, arch, roads, genes[c], int(seed)) for a, c in zip(self.actors, chunks)]
+        refs = []
+        for a, c in zip(self.actors, chunks):
+            cols, parts = pack_genes(genes[c])  # inline in the task, not via the object store
+            refs.append(a.evaluate_packed.remote(config, arch, roads, int(seed), cols, *parts))
+        if while_waiting is not None:
+            while_waiting()
         parts = self._get(refs, f"a generation of {len(genes)} individuals (roads from seed {seed})")
         self.timings.append((time.perf_counter() - t0, max(s for _, s in parts), len(genes) * roads))
         return [j for js, _ in parts for j in js]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import copy
 import math
 from bisect import bisect_left
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -796,7 +796,38 @@ class EnvPool:
         self.server.stop()
 
 
-class Worker:
+#: bytes per part of a generation's genes sent to a Ray actor: below Ray's inline limit for one
+#: argument (100 KiB, ``max_direct_call_object_size``), so the genes ride in the task itself
+#: instead of the object store (2 actors × 256 individuals: 2.7 instead of 4.5 ms per call)
+PACK_BYTES = 96 * 1024
+
+
+def pack_genes(genes: np.ndarray) -> tuple[int, list[bytes]]:
+    """``(columns, parts)``: the float64 rows of ``genes`` as little-endian bytes in parts of at
+    most :data:`PACK_BYTES` (exact: the same bits arrive)."""
+    g = np.ascontiguousarray(genes, dtype="<f8")
+    raw = g.tobytes()
+    cols = g.shape[1] if g.ndim == 2 else len(g)
+    return cols, [raw[k : k + PACK_BYTES] for k in range(0, len(raw), PACK_BYTES)] or [b""]
+
+
+def unpack_genes(cols: int, parts: Sequence[bytes]) -> np.ndarray:
+    """The inverse of :func:`pack_genes`."""
+    flat = np.frombuffer(b"".join(parts), dtype="<f8").astype(np.float64)
+    return flat.reshape(-1, cols) if cols else flat.reshape(0, 0)
+
+
+class _PackedEvaluate:
+    """``evaluate_packed``: :meth:`evaluate` with the genes as :func:`pack_genes` parts (how
+    :class:`halfcar_gym.distributed.RayBackend` sends them)."""
+
+    def evaluate_packed(
+        self, config: dict[str, Any], arch: Arch, roads: int, seed: int, cols: int, *parts: bytes
+    ) -> tuple[list[float], float]:
+        return self.evaluate(config, arch, roads, unpack_genes(cols, parts), seed)  # type: ignore[attr-defined]
+
+
+class Worker(_PackedEvaluate):
     """Evaluation on a private ``halfcar-env serve`` process: the body of a Ray actor
     (:mod:`halfcar_gym.distributed`) and of the single-process :class:`LocalBackend`.
 
@@ -891,7 +922,7 @@ def arch_spec(arch: Arch) -> str:
     return f"{arch.kind}:{','.join(str(h) for h in arch.hidden)}"
 
 
-class NativeWorker:
+class NativeWorker(_PackedEvaluate):
     """Evaluation by a private ``halfcar-train worker`` process (:class:`halfcar_gym._worker.RustWorker`):
     the body of a Ray actor of :class:`halfcar_gym.distributed.RayBackend`. Same methods and
     results as :class:`Worker`, but the episodes run in Rust with the in-process trainer's code
@@ -1046,7 +1077,18 @@ class Backend(Protocol):
 
     def config(self, config_file: str | None, sets: Sequence[str]) -> dict[str, Any]: ...
     def spec(self, config: dict[str, Any]) -> dict[str, Any]: ...
-    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> list[float]: ...
+    def evaluate(
+        self,
+        config: dict[str, Any],
+        arch: Arch,
+        roads: int,
+        genes: np.ndarray,
+        seed: int,
+        while_waiting: Callable[[], None] | None = None,
+    ) -> list[float]:
+        """J̄ per individual; ``while_waiting`` is called once the work is handed out (the
+        driver's own work that need not delay the evaluation), before the results are awaited."""
+        ...
     def heldout(self, config: dict[str, Any], arch: Arch, genes: np.ndarray, cars: int, seed: int) -> list[float]: ...
     def close(self) -> None: ...
 
@@ -1083,7 +1125,17 @@ class LocalBackend:
     def spec(self, config: dict[str, Any]) -> dict[str, Any]:
         return self.worker.spec(config)
 
-    def evaluate(self, config: dict[str, Any], arch: Arch, roads: int, genes: np.ndarray, seed: int) -> list[float]:
+    def evaluate(
+        self,
+        config: dict[str, Any],
+        arch: Arch,
+        roads: int,
+        genes: np.ndarray,
+        seed: int,
+        while_waiting: Callable[[], None] | None = None,
+    ) -> list[float]:
+        if while_waiting is not None:  # one process: nothing runs beside it
+            while_waiting()
         out: list[float] = []
         for s in range(0, len(genes), self.batch):
             out += self.worker.evaluate(config, arch, roads, genes[s : s + self.batch], seed)[0]
@@ -1103,8 +1155,8 @@ class Evaluator:
         self.backend, self.config, self.arch, self.roads = backend, train_config, arch, roads
         self.obs_dim = len(backend.spec(train_config)["obs_names"])
 
-    def evaluate(self, genes: np.ndarray, seed: int) -> list[float]:
-        return self.backend.evaluate(self.config, self.arch, self.roads, genes, seed)
+    def evaluate(self, genes: np.ndarray, seed: int, while_waiting: Callable[[], None] | None = None) -> list[float]:
+        return self.backend.evaluate(self.config, self.arch, self.roads, genes, seed, while_waiting)
 
 
 @dataclass
@@ -1156,13 +1208,20 @@ class GenerationResult:
 
 
 def generation(
-    ga: Ga, preset: Preset, evaluator: Evaluator, seed: int, evaluations: int, clock: Any
+    ga: Ga,
+    preset: Preset,
+    evaluator: Evaluator,
+    seed: int,
+    evaluations: int,
+    clock: Any,
+    while_waiting: Callable[[], None] | None = None,
 ) -> GenerationResult:
     """Evaluates ``ga``'s current generation, logs it and breeds the next (or, after the last,
-    ranks the finalists on the validation roads and returns the champion), as ``run_ga``."""
+    ranks the finalists on the validation roads and returns the champion), as ``run_ga``.
+    ``while_waiting`` runs while the generation is evaluated (the GA is unchanged until then)."""
     g = ga.generation
     genes = ga.decoded()
-    js = evaluator.evaluate(genes, train_seed(seed, g))
+    js = evaluator.evaluate(genes, train_seed(seed, g), while_waiting)
     fit = [1.0 / j for j in js]
     mean, std = stats(fit)
     best = argmax(fit)

@@ -11,7 +11,9 @@ output folder:
 * ``policy.bin`` / ``policy.json`` — the champion, readable by ``halfcar-train evaluate`` and
   ``report`` and by :class:`halfcar_gym.policy.PolicyFile`,
 * ``report/`` — ``halfcar-train report`` on the held-out roads (when ``halfcar-train`` is found),
-* ``checkpoint.json`` — the GA state after every generation (``--resume DIR`` continues),
+* ``checkpoint.json`` — the GA state, at most every :data:`SAVE_INTERVAL_S` and after the last
+  generation (``--resume DIR`` continues; a killed driver repeats the generations since, with the
+  same result),
 * ``ray.csv`` — per generation: wall seconds, the slowest actor's seconds, Ray's overhead and
   car-steps/s.
 
@@ -27,7 +29,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -86,15 +87,9 @@ class _Progress:
             self.bar.close()
 
 
-def _write_log(out: Path, rows: Sequence[LogRow]) -> None:
-    write_atomic(out / "log.csv", (LOG_HEADER + "\n" + "".join(r.csv() + "\n" for r in rows)).encode())
-
-
-def _write_ray_log(out: Path, timings: Sequence[tuple[float, float, int]], steps: int) -> None:
-    s = "call,wall_s,slowest_actor_s,ray_overhead_s,car_steps_per_s\n"
-    for i, (wall, actor, cars) in enumerate(timings):
-        s += f"{i},{wall:.4f},{actor:.4f},{wall - actor:.4f},{cars * steps / wall:.0f}\n"
-    write_atomic(out / "ray.csv", s.encode())
+RAY_LOG_HEADER = "call,wall_s,slowest_actor_s,ray_overhead_s,car_steps_per_s"
+#: seconds between two writes of checkpoint.json, log.csv and ray.csv during a run
+SAVE_INTERVAL_S = 0.25
 
 
 def _rust_score(
@@ -182,52 +177,68 @@ def run(
     bar = _Progress(preset.ga.generations, ga.generation, quiet)
     done = 0
     steps = backend.spec(tcfg)["max_episode_steps"]
-    # The files of generation g are written on a thread while generation g + 1 is evaluated (the
-    # main thread then waits on the actors, without the GIL): they cost the driver 1-7 ms a
-    # generation (64-512 individuals) during which the actors would wait. One write at a time, in
-    # order; a kill before it lands leaves the previous checkpoint, from which --resume repeats a
-    # generation with the same result.
-    writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="halfcar-ckpt")
-    pending: Future[None] | None = None
+    # The files are written while the next generation is evaluated (the actors have its genes:
+    # the writes are not serial time of the driver), at most every SAVE_INTERVAL_S and after the
+    # last generation: on a 2-core machine the driver's writes (1.6 ms a generation at 64
+    # individuals) take a core from an actor. Each row is formatted once: the log grows by a row
+    # a generation, and rewriting all of it made a 400-generation run's late generations 10 %
+    # slower than its early ones. A kill loses at most the generations since the last write;
+    # --resume repeats them with the same result.
+    log_lines = [r.csv() + "\n" for r in rows]
+    log_json = [json.dumps(r.__dict__) for r in rows]
+    ray_lines: list[str] = []
 
-    def flush() -> None:
-        nonlocal pending
-        if pending is not None:
-            pending.result()
-            pending = None
+    def checkpoint_text(wall_s: float) -> bytes:
+        """The checkpoint after the rows so far, of the GA as it is now (called before the next
+        breeding): the log spliced in from the rows' cached JSON."""
+        head = {
+            "format": CHECKPOINT_FORMAT,
+            "spec": spec,
+            "ga": ga.state(),
+            "evaluations": evaluations,
+            "wall_s": wall_s,
+            "champion": champion,
+        }
+        return (json.dumps(head)[:-1] + ', "log": [' + ", ".join(log_json) + "]}").encode()
 
-    def write_files(ck: dict[str, Any], log: list[LogRow], timings: list[tuple[float, float, int]]) -> None:
-        write_atomic(out / "checkpoint.json", json.dumps(ck).encode())
-        _write_log(out, log)
-        if timings:
-            _write_ray_log(out, timings, steps)
+    def write_files(wall_s: float) -> None:
+        write_atomic(out / "checkpoint.json", checkpoint_text(wall_s))
+        write_atomic(out / "log.csv", (LOG_HEADER + "\n" + "".join(log_lines)).encode())
+        timings = getattr(backend, "timings", None) or []
+        if len(timings) < len(ray_lines):  # the backend's record was cleared: start again
+            ray_lines.clear()
+        for wall, actor, cars in timings[len(ray_lines) :]:
+            ray_lines.append(f"{len(ray_lines)},{wall:.4f},{actor:.4f},{wall - actor:.4f},{cars * steps / wall:.0f}\n")
+        if ray_lines:
+            write_atomic(out / "ray.csv", (RAY_LOG_HEADER + "\n" + "".join(ray_lines)).encode())
+
+    unsaved: float | None = None  # wall_s of the last generation, when its files are not written yet
+    last_save = -math.inf
+
+    def save(force: bool = False) -> None:
+        nonlocal unsaved, last_save
+        now = time.perf_counter()
+        if unsaved is not None and (force or now - last_save >= SAVE_INTERVAL_S):
+            write_files(unsaved)
+            unsaved, last_save = None, now
 
     try:
         while champion is None:
             if stop_after is not None and done == stop_after:
-                flush()
                 return {"interrupted": True, "log": rows}
-            res = generation(ga, preset, ev, seed, evaluations, lambda: wall0 + time.perf_counter() - t0)
+            res = generation(
+                ga, preset, ev, seed, evaluations, lambda: wall0 + time.perf_counter() - t0, save
+            )
             evaluations = res.evaluations
             champion = res.champion
             rows.append(res.row)
-            ck = {
-                "format": CHECKPOINT_FORMAT,
-                "spec": spec,
-                "ga": ga.state(),
-                "log": [r.__dict__ for r in rows],
-                "evaluations": evaluations,
-                "wall_s": res.row.wall_s,
-                "champion": champion,
-            }
-            flush()
-            timings = list(getattr(backend, "timings", None) or [])
-            pending = writer.submit(write_files, ck, list(rows), timings)
+            log_lines.append(res.row.csv() + "\n")
+            log_json.append(json.dumps(res.row.__dict__))
+            unsaved = res.row.wall_s
             bar.update(res.row)
             done += 1
-        flush()
     finally:
-        writer.shutdown(wait=True)
+        save(force=True)  # the last generation's files (also when a generation failed)
         bar.close()
 
     # held-out roads: the champion and the passive car (an all-zero network acts 0 exactly)
@@ -272,8 +283,7 @@ def run(
     )
     pf.save(out / "policy.bin")
     wall = wall0 + time.perf_counter() - t0
-    ck["wall_s"] = wall
-    write_atomic(out / "checkpoint.json", json.dumps(ck).encode())
+    write_atomic(out / "checkpoint.json", checkpoint_text(wall))
     summary = {
         "interrupted": False,
         "log": rows,

@@ -235,6 +235,28 @@ def test_a_generation_is_bred_with_the_per_gene_loops_draws() -> None:
     ga.evolve(fit)
     assert np.asarray(ga.population).tolist() == _evolve_one_draw_at_a_time(cfg, ref_pop, fit, ref_rng, 0)
     assert ga.rng.s == ref_rng.s
+    # the pass over the pairs sees whether the buffered draws suffice: one draw short is None
+    ga = Ga.new(GaConfig(population=9, mutation_prob=0.3), 5, 4)
+    x, u = ga.rng.ahead(4096)
+    plan = ga._plan(x, u, 4, 3, 5)
+    assert plan is not None
+    used = plan[-1]
+    assert ga._plan(x[: used - 1], u[: used - 1], 4, 3, 5) is None
+    exact = ga._plan(x[:used], u[:used], 4, 3, 5)
+    assert exact is not None and all(np.array_equal(p, q) for p, q in zip(plan[:-1], exact[:-1]))
+
+
+def test_genes_are_packed_for_ray_exactly() -> None:
+    from halfcar_gym.neuro import PACK_BYTES, pack_genes, unpack_genes
+
+    for shape in [(0, 194), (1, 194), (256, 194), (3, 1)]:
+        g = np.random.default_rng(0).normal(size=shape)
+        cols, parts = pack_genes(g)
+        assert all(len(p) <= PACK_BYTES for p in parts)
+        back = unpack_genes(cols, parts)
+        assert back.shape == g.shape and back.tobytes() == g.tobytes(), shape
+    with pytest.raises(ValueError, match="genes of shape"):
+        pack_genes(np.zeros(5))
 
 
 def test_ga_keeps_elites_and_is_deterministic() -> None:

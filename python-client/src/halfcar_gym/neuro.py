@@ -362,6 +362,7 @@ def ranking(fitness: Sequence[float]) -> list[int]:
 def _below(x: np.ndarray, n: int) -> np.ndarray:
     """``Rng.below(n)`` of each draw in ``x`` (uint64): the high word of ``x · n``, exactly
     (``n < 2³²``: the two 32-bit halves' products fit 64 bits)."""
+    assert 0 < n < 1 << 32, n
     lo32 = np.uint64(0xFFFF_FFFF)
     s32 = np.uint64(32)
     nn = np.uint64(n)
@@ -506,12 +507,11 @@ class Ga:
         a, b = pop[pa], pop[pb]  # copies (fancy indexing)
         cq = np.flatnonzero(crossed)
         start = heads[cq] + 2 * s + 1  # the crossing pairs' first draw after the chance
+        swap = np.zeros(a.shape, dtype=bool)  # genes a and b exchange
         if real:
-            swap = np.zeros(a.shape, dtype=bool)
             if len(cq):
                 swap[cq] = (x[start[:, None] + np.arange(length)] & np.uint64(1)).astype(bool)
         else:
-            swap = np.zeros(a.shape, dtype=bool)
             if len(cq) and length >= 2:
                 cut = 1 + _below(x[start], length - 1)
                 swap[cq] = np.arange(length)[None, :] >= cut[:, None]
@@ -803,18 +803,18 @@ PACK_BYTES = 96 * 1024
 
 
 def pack_genes(genes: np.ndarray) -> tuple[int, list[bytes]]:
-    """``(columns, parts)``: the float64 rows of ``genes`` as little-endian bytes in parts of at
-    most :data:`PACK_BYTES` (exact: the same bits arrive)."""
+    """``(columns, parts)``: the float64 rows of the 2-D ``genes`` as little-endian bytes in parts
+    of at most :data:`PACK_BYTES` (exact: the same bits arrive)."""
     g = np.ascontiguousarray(genes, dtype="<f8")
+    if g.ndim != 2 or g.shape[1] == 0:
+        raise ValueError(f"genes of shape {g.shape}: expected (individuals, genes) with genes ≥ 1")
     raw = g.tobytes()
-    cols = g.shape[1] if g.ndim == 2 else len(g)
-    return cols, [raw[k : k + PACK_BYTES] for k in range(0, len(raw), PACK_BYTES)] or [b""]
+    return g.shape[1], [raw[k : k + PACK_BYTES] for k in range(0, len(raw), PACK_BYTES)]
 
 
 def unpack_genes(cols: int, parts: Sequence[bytes]) -> np.ndarray:
     """The inverse of :func:`pack_genes`."""
-    flat = np.frombuffer(b"".join(parts), dtype="<f8").astype(np.float64)
-    return flat.reshape(-1, cols) if cols else flat.reshape(0, 0)
+    return np.frombuffer(b"".join(parts), dtype="<f8").astype(np.float64).reshape(-1, cols)
 
 
 class _PackedEvaluate:

@@ -11,7 +11,8 @@ Per run, the seconds per generation are the differences of consecutive ``wall_s`
 (a whole generation: breeding, checkpoint, evaluation; the first generation, which starts the
 workers, and the held-out evaluation at the end are left out), and their median is the run's
 figure; their sum (the run's time for those generations) gives the whole-run ratio beside it.
-``train_ray`` runs with ``--actors`` actors of one CPU each on a local Ray cluster of ``--cpus`` CPUs (each actor's ``halfcar-train worker`` on one thread); ``halfcar-train train``
+``train_ray`` runs with ``--actors`` actors of one CPU each on a local Ray cluster of ``--cpus``
+CPUs (each actor's ``halfcar-train worker`` on one thread); ``halfcar-train train``
 runs on all cores. Also reported: Ray's overhead per generation (``ray.csv``: the driver's wait
 minus the slowest actor's time) and the driver's breeding time per generation (the Python GA
 port). Prints a Markdown table; ``--json FILE`` writes the rows.

@@ -9,8 +9,10 @@ generations (costs that grow with the run, like rewriting a growing log, show on
 
 Per run, the seconds per generation are the differences of consecutive ``wall_s`` in ``log.csv``
 (a whole generation: breeding, checkpoint, evaluation; the first generation, which starts the
-workers, and the held-out evaluation at the end are left out), and their median is the run's
-figure; their sum (the run's time for those generations) gives the whole-run ratio beside it.
+workers, and the held-out evaluation at the end are left out). Their mean (the run's time for
+those generations over their number) gives its generation throughput: the ratio of the two runs'
+means is the headline; the ratio of their medians is printed beside it (``log.csv``'s ``wall_s``
+has 1 ms resolution, 3 % of a generation at population 64).
 ``train_ray`` runs with ``--actors`` actors of one CPU each on a local Ray cluster of ``--cpus``
 CPUs (each actor's ``halfcar-train worker`` on one thread); ``halfcar-train train``
 runs on all cores. Also reported: Ray's overhead per generation (``ray.csv``: the driver's wait
@@ -113,14 +115,14 @@ def main() -> int:
                     for r in range(a.repeats):
                         rw_ = rust_run(tb, pop, g, Path(d) / f"rust{r}")
                         rust.append(statistics.median(rw_))
-                        rust_sum.append(sum(rw_))
+                        rust_sum.append(statistics.fmean(rw_))
                         w, o = ray_run(backend, pop, g, Path(d) / f"ray{r}")
                         rayw.append(statistics.median(w))
-                        ray_sum.append(sum(w))
+                        ray_sum.append(statistics.fmean(w))
                         over += o
                         print(
-                            f"population {pop}, round {r + 1}: in-process {rust[-1] * 1e3:.1f} ms, "
-                            f"train_ray {rayw[-1] * 1e3:.1f} ms per generation",
+                            f"population {pop}, round {r + 1}: in-process {rust_sum[-1] * 1e3:.2f} ms, "
+                            f"train_ray {ray_sum[-1] * 1e3:.2f} ms per generation over the run",
                             file=sys.stderr,
                         )
                 steps = round(3.0 / 0.002)
@@ -131,13 +133,16 @@ def main() -> int:
                         "population": pop,
                         "generations": g,
                         "repeats": a.repeats,
-                        "in_process_s": rr,
-                        "train_ray_s": rw,
-                        "ratio": rr / rw,
-                        "ratios_per_round": [x / y for x, y in zip(rust, rayw)],
-                        "whole_run_ratio": statistics.median(x / y for x, y in zip(rust_sum, ray_sum)),
-                        "in_process_car_steps_per_s": car_steps / rr,
-                        "train_ray_car_steps_per_s": car_steps / rw,
+                        # the whole run: mean seconds per generation, i.e. generation throughput
+                        "in_process_s": statistics.median(rust_sum),
+                        "train_ray_s": statistics.median(ray_sum),
+                        "ratio": statistics.median(x / y for x, y in zip(rust_sum, ray_sum)),
+                        "ratios_per_round": [x / y for x, y in zip(rust_sum, ray_sum)],
+                        # medians of the per-generation times (log.csv's wall_s has 1 ms resolution)
+                        "median_generation_ratio": rr / rw,
+                        "median_generation_s": [rr, rw],
+                        "in_process_car_steps_per_s": car_steps / statistics.median(rust_sum),
+                        "train_ray_car_steps_per_s": car_steps / statistics.median(ray_sum),
                         "ray_overhead_s": statistics.median(over) if over else None,
                         "breeding_s": breeding_seconds(pop),
                     }
@@ -153,16 +158,18 @@ def main() -> int:
         f"{a.repeats} interleaved rounds\n"
     )
     print(
-        "| population | halfcar-train train s/gen | train_ray s/gen | train_ray / in-process throughput "
-        "| per round | whole runs | Ray overhead / gen | Python breeding / gen |"
+        "| population | generations | halfcar-train train s/gen | train_ray s/gen | train_ray / in-process "
+        "throughput (median; rounds) | ratio of the per-generation medians | Ray overhead / gen "
+        "| Python breeding / gen |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        per = ", ".join(f"{x:.2f}" for x in r["ratios_per_round"])
+        per = ", ".join(f"{x:.3f}" for x in r["ratios_per_round"])
         oh = f"{r['ray_overhead_s'] * 1e3:.1f} ms" if r["ray_overhead_s"] is not None else "-"
         print(
-            f"| {r['population']} | {r['in_process_s']:.4f} | {r['train_ray_s']:.4f} | {100 * r['ratio']:.0f} % "
-            f"| {per} | {100 * r['whole_run_ratio']:.0f} % | {oh} | {r['breeding_s'] * 1e3:.1f} ms |"
+            f"| {r['population']} | {r['generations']} | {r['in_process_s']:.4f} | {r['train_ray_s']:.4f} "
+            f"| **{100 * r['ratio']:.1f} %** ({per}) | {100 * r['median_generation_ratio']:.0f} % | {oh} "
+            f"| {r['breeding_s'] * 1e3:.1f} ms |"
         )
     if a.json:
         with open(a.json, "w") as f:

@@ -243,13 +243,6 @@ class Rng:
         self._pos += n
         return v
 
-    def uniforms(self, n: int) -> np.ndarray:
-        """The next ``n`` uniforms (``uniform`` n times)."""
-        self._ensure(n)
-        v = self._u[self._pos : self._pos + n]
-        self._pos += n
-        return v
-
     def ahead(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """At least the next ``n`` draws as u64s and as uniforms, without taking them (the
         arrays may be longer); :meth:`skip` then takes as many as were used."""
@@ -482,7 +475,7 @@ class Ga:
         per_pair = 2 * s + 1 + pc * (length if real else 1) + 2 * length * ((1 + 2 * pm) if real else 1)
         need = int(pairs * per_pair * 1.1) + 64 * length + 64
         while True:
-            x, u = rng.ahead(need)
+            x, u = (a[:need] for a in rng.ahead(need))  # the pass scans no further than asked
             plan = self._plan(x, u, pairs, s, length)
             if plan is not None:
                 break

@@ -100,6 +100,8 @@ struct ScenarioToml {
     metrics: Option<Vec<String>>,
     #[serde(default = "one")]
     weight: f64,
+    #[serde(default)]
+    ratio_floor: f64,
     onset: Option<f64>,
     road: toml::Table,
 }
@@ -125,6 +127,9 @@ pub struct Scenario {
     pub metrics: Vec<String>,
     /// Weight in `train --scenarios`.
     pub weight: f64,
+    /// In `train --scenarios`, the ratio to the passive car's headline below which the scenario
+    /// earns no more credit (0: every gain counts); see [`train`].
+    pub ratio_floor: f64,
     /// Where the transient starts, m along the track (None: a random road without events).
     pub onset: Option<f64>,
     /// The `[road]` section, relative files made absolute.
@@ -300,6 +305,13 @@ pub fn parse(text: &str, source: &str, dir: &Path) -> Result<Vec<Scenario>> {
         if !(s.weight.is_finite() && s.weight >= 0.0 && s.weight <= 1e3) {
             bail!("{}: {} is out of range: a weight >= 0 and <= 1000", at("weight"), s.weight);
         }
+        if !(s.ratio_floor.is_finite() && (0.0..=1.0).contains(&s.ratio_floor)) {
+            bail!(
+                "{}: {} is out of range: >= 0 and <= 1 (a ratio to the passive car's headline)",
+                at("ratio_floor"),
+                s.ratio_floor
+            );
+        }
         let mut road = s.road.clone();
         if let Some(toml::Value::String(file)) = road.get_mut("file") {
             if Path::new(file.as_str()).is_relative() {
@@ -352,6 +364,7 @@ pub fn parse(text: &str, source: &str, dir: &Path) -> Result<Vec<Scenario>> {
             headline,
             metrics,
             weight: s.weight,
+            ratio_floor: s.ratio_floor,
             onset,
             road,
             deterministic,
@@ -535,6 +548,7 @@ mod tests {
             ("[[scenario]]\nname = \"x\"\ndescription = \"d\"\nduration = 1.0\n[scenario.road]\nspeed = -1.0\n", "road.speed"),
             ("[[scenario]]\nname = \"x\"\ndescription = \"d\"\nduration = 1.0\nheadline = \"nope\"\n[scenario.road]\n", "unknown metric \"nope\""),
             ("[[scenario]]\nname = \"x\"\ndescription = \"d\"\nduration = 0.0\n[scenario.road]\n", "duration"),
+            ("[[scenario]]\nname = \"x\"\ndescription = \"d\"\nduration = 1.0\nratio_floor = 1.5\n[scenario.road]\n", "ratio_floor: 1.5 is out of range: >= 0 and <= 1"),
             ("[[scenario]]\nname = \"x y\"\ndescription = \"d\"\nduration = 1.0\n[scenario.road]\n", "not a name"),
             ("[[scenario]]\nname = \"x\"\ndescription = \"d\"\nduration = 1.0\nspeed = 3\n[scenario.road]\n", "unknown field `speed`"),
             ("[[scenario]]\nname = \"x\"\ndescription = \"d\"\nduration = 1.0\nheadline = \"settling_time\"\n[scenario.road]\n", "needs an onset"),

@@ -18,7 +18,15 @@
 //! instead, the proxy of a Gaussian load, cost the class C J̄ 0.729 → 0.789 on that road alone
 //! with the `sensors` observation; a controller that reads the tyre deflection, the `full`
 //! observation, can keep the tail without holding the RMS.)
-//! Its score is the weighted mean `Σ w_s (r_s + P_s) / Σ w_s` (weights: the scenarios'
+//! A scenario's `ratio_floor` φ_s (default 0) caps the credit of its ratio: it counts as
+//! `max(r_s, φ_s)`, so below φ_s × passive's headline the scenario is won and earns nothing more,
+//! while its penalties still count. A floor turns a scenario from an objective into a constraint
+//! (beat passive by 1 − φ_s, never raise contact or lift-off): without floors the GA spent its
+//! generations where ratios have the most room, the events and the braking run (a speed hump at
+//! 0.23 of passive after 2000 generations), and held class C at 0.75–0.76; with the library's
+//! floors (0.9 on the events, 0.8 on the other random roads, none on class C) class C is the
+//! objective and reaches 0.735 (README, "Trained to hold up").
+//! Its score is the weighted mean `Σ w_s (max(r_s, φ_s) + P_s) / Σ w_s` (weights: the scenarios'
 //! `weight`, or `NAME:W` on the command line), so the passive car scores exactly 1, and the GA
 //! maximises 1/score as it maximises 1/J̄ on one road. A car that diverges scores
 //! [`DIVERGED_RATIO`] in its scenario.
@@ -48,6 +56,7 @@ pub const TYRE_TAIL_PENALTY: f64 = 1.5;
 
 struct Part {
     random: bool,
+    floor: f64,
     headline: String,
     weight: f64,
     eval: LocalEvaluator,
@@ -104,7 +113,7 @@ impl ScenarioEvaluator {
             } else {
                 spec = Some(eval.spec().clone());
             }
-            parts.push(Part { random: !sc.deterministic, headline: sc.headline.clone(), weight: sc.weight, eval });
+            parts.push(Part { random: !sc.deterministic, floor: sc.ratio_floor, headline: sc.headline.clone(), weight: sc.weight, eval });
         }
         if parts.iter().map(|p| p.weight).sum::<f64>() <= 0.0 {
             bail!("--scenarios: the weights sum to 0");
@@ -141,7 +150,7 @@ impl Evaluator for ScenarioEvaluator {
             };
             let p = agg(&rows[n]).ok_or_else(|| anyhow::anyhow!("the passive car diverged in a training scenario"))?;
             for (j, s) in score.iter_mut().enumerate() {
-                let r = part_score(h, part.random, agg(&rows[j]).as_ref(), &p);
+                let r = part_score(h, part.random, part.floor, agg(&rows[j]).as_ref(), &p);
                 *s += part.weight * r / wsum;
             }
         }
@@ -150,13 +159,14 @@ impl Evaluator for ScenarioEvaluator {
 }
 
 /// One scenario's score of a car (see the module docs) from the metrics of [`PART_METRICS`] (its
-/// headline first) against the passive car's `p`; `None` for a car that diverged.
-fn part_score(headline: &str, random: bool, v: Option<&[f64; 5]>, p: &[f64; 5]) -> f64 {
+/// headline first) against the passive car's `p`, its ratio counted at least `floor`; `None` for
+/// a car that diverged.
+fn part_score(headline: &str, random: bool, floor: f64, v: Option<&[f64; 5]>, p: &[f64; 5]) -> f64 {
     let Some(v) = v.filter(|v| v[0].is_finite()) else {
         return DIVERGED_RATIO;
     };
     let ratio = if higher_is_better(headline) { p[0] / v[0].max(1e-12) } else { v[0] / p[0] };
-    let mut r = ratio.min(DIVERGED_RATIO) + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
+    let mut r = ratio.min(DIVERGED_RATIO).max(floor) + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
     if random {
         r += TYRE_TAIL_PENALTY * ((p[3] - v[3]).max(0.0) + (p[4] - v[4]).max(0.0));
     }
@@ -181,6 +191,7 @@ pub fn to_toml(scenarios: &[Scenario]) -> String {
             t.insert("headline".into(), s.headline.clone().into());
             t.insert("metrics".into(), toml::Value::Array(s.metrics.iter().map(|m| m.clone().into()).collect()));
             t.insert("weight".into(), s.weight.into());
+            t.insert("ratio_floor".into(), s.ratio_floor.into());
             if let Some(x) = s.onset {
                 t.insert("onset".into(), x.into());
             }
@@ -229,19 +240,24 @@ mod tests {
         // headline, bump-stop fraction, lift-off fraction, front and rear mean minimum load ratio
         let p = [2.0, 1e-4, 2e-4, 0.4, 0.3];
         let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
-        assert!(close(part_score("J", true, Some(&p), &p), 1.0));
-        assert!(close(part_score("J", true, Some(&[1.5, 1e-4, 2e-4, 0.45, 0.3]), &p), 0.75));
+        assert!(close(part_score("J", true, 0.0, Some(&p), &p), 1.0));
+        assert!(close(part_score("J", true, 0.0, Some(&[1.5, 1e-4, 2e-4, 0.45, 0.3]), &p), 0.75));
         // a wheel unloaded 0.1 deeper than the passive car's costs 0.1 on a random road only
         let deeper = [1.5, 1e-4, 2e-4, 0.3, 0.35];
-        assert!(close(part_score("J", true, Some(&deeper), &p), 0.75 + 0.1 * TYRE_TAIL_PENALTY));
-        assert!(close(part_score("J", false, Some(&deeper), &p), 0.75));
+        assert!(close(part_score("J", true, 0.0, Some(&deeper), &p), 0.75 + 0.1 * TYRE_TAIL_PENALTY));
+        assert!(close(part_score("J", false, 0.0, Some(&deeper), &p), 0.75));
         // stop and lift-off time above passive's, never a credit below it
         let hits = [1.5, 3e-4, 1e-4, 0.4, 0.3];
-        assert!(close(part_score("J", true, Some(&hits), &p), 0.75 + 2e-4 * SAFETY_PENALTY));
+        assert!(close(part_score("J", true, 0.0, Some(&hits), &p), 0.75 + 2e-4 * SAFETY_PENALTY));
+        // a floor: below it no more credit, the penalties still count; above it no effect
+        assert!(close(part_score("J", true, 0.8, Some(&p), &p), 1.0));
+        assert!(close(part_score("J", true, 0.8, Some(&[1.5, 1e-4, 2e-4, 0.45, 0.3]), &p), 0.8));
+        assert!(close(part_score("J", true, 0.8, Some(&hits), &p), 0.8 + 2e-4 * SAFETY_PENALTY));
+        assert!(close(part_score("J", true, 0.8, Some(&deeper), &p), 0.8 + 0.1 * TYRE_TAIL_PENALTY));
         // larger-is-better headlines are inverted; a diverged car scores the cap
-        assert!(close(part_score("front_tyre_load_min_ratio", false, Some(&[1.0, 1e-4, 2e-4, 0.4, 0.3]), &p), 2.0));
-        assert_eq!(part_score("J", true, None, &p), DIVERGED_RATIO);
-        assert_eq!(part_score("J", true, Some(&[f64::NAN, 0.0, 0.0, 0.0, 0.0]), &p), DIVERGED_RATIO);
+        assert!(close(part_score("front_tyre_load_min_ratio", false, 0.0, Some(&[1.0, 1e-4, 2e-4, 0.4, 0.3]), &p), 2.0));
+        assert_eq!(part_score("J", true, 0.0, None, &p), DIVERGED_RATIO);
+        assert_eq!(part_score("J", true, 0.0, Some(&[f64::NAN, 0.0, 0.0, 0.0, 0.0]), &p), DIVERGED_RATIO);
     }
 
     #[test]
@@ -252,8 +268,8 @@ mod tests {
         assert_eq!(back.len(), sc.len());
         for (a, b) in sc.iter().zip(&back) {
             assert_eq!(
-                (&a.name, &a.headline, &a.metrics, a.onset, &a.road),
-                (&b.name, &b.headline, &b.metrics, b.onset, &b.road)
+                (&a.name, &a.headline, &a.metrics, a.onset, a.weight, a.ratio_floor, &a.road),
+                (&b.name, &b.headline, &b.metrics, b.onset, b.weight, b.ratio_floor, &b.road)
             );
             assert_eq!(a.config(&Config::default()).unwrap(), b.config(&Config::default()).unwrap());
         }

@@ -113,7 +113,13 @@ impl ScenarioEvaluator {
             } else {
                 spec = Some(eval.spec().clone());
             }
-            parts.push(Part { random: !sc.deterministic, floor: sc.ratio_floor, headline: sc.headline.clone(), weight: sc.weight, eval });
+            parts.push(Part {
+                random: !sc.deterministic,
+                floor: sc.ratio_floor,
+                headline: sc.headline.clone(),
+                weight: sc.weight,
+                eval,
+            });
         }
         if parts.iter().map(|p| p.weight).sum::<f64>() <= 0.0 {
             bail!("--scenarios: the weights sum to 0");
@@ -166,7 +172,8 @@ fn part_score(headline: &str, random: bool, floor: f64, v: Option<&[f64; 5]>, p:
         return DIVERGED_RATIO;
     };
     let ratio = if higher_is_better(headline) { p[0] / v[0].max(1e-12) } else { v[0] / p[0] };
-    let mut r = ratio.min(DIVERGED_RATIO).max(floor) + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
+    let mut r =
+        ratio.min(DIVERGED_RATIO).max(floor) + SAFETY_PENALTY * ((v[1] - p[1]).max(0.0) + (v[2] - p[2]).max(0.0));
     if random {
         r += TYRE_TAIL_PENALTY * ((p[3] - v[3]).max(0.0) + (p[4] - v[4]).max(0.0));
     }
@@ -255,7 +262,10 @@ mod tests {
         assert!(close(part_score("J", true, 0.8, Some(&hits), &p), 0.8 + 2e-4 * SAFETY_PENALTY));
         assert!(close(part_score("J", true, 0.8, Some(&deeper), &p), 0.8 + 0.1 * TYRE_TAIL_PENALTY));
         // larger-is-better headlines are inverted; a diverged car scores the cap
-        assert!(close(part_score("front_tyre_load_min_ratio", false, 0.0, Some(&[1.0, 1e-4, 2e-4, 0.4, 0.3]), &p), 2.0));
+        assert!(close(
+            part_score("front_tyre_load_min_ratio", false, 0.0, Some(&[1.0, 1e-4, 2e-4, 0.4, 0.3]), &p),
+            2.0
+        ));
         assert_eq!(part_score("J", true, 0.0, None, &p), DIVERGED_RATIO);
         assert_eq!(part_score("J", true, 0.0, Some(&[f64::NAN, 0.0, 0.0, 0.0, 0.0]), &p), DIVERGED_RATIO);
     }

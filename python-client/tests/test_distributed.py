@@ -577,19 +577,25 @@ def _generation(backend: object, cfg: dict, genes: np.ndarray) -> list[float]:
 def test_a_killed_actor_or_server_is_recovered_with_the_same_result(ray_cluster: object, victim: str) -> None:
     from halfcar_gym.distributed import RayBackend
 
-    # 256 individuals × 4 roads × 30 s (15000 steps): a generation of ~1-2 s on 2 actors at Rust speed
+    # 256 individuals × 4 roads × 60 s (30000 steps): a generation of ~1 s on 2 actors at Rust
+    # speed on the Zen 5 VM (~3 s on the Zen 2 VM, where 30 s once took 1-2 s and then < 0.5 s
+    # on the faster machine). The kill lands a third of the way into a timed warm generation, so
+    # the test does not depend on the machine's speed.
     genes = np.random.default_rng(0).normal(0, 0.3, (256, Arch("joint", (16,)).genes(9)))
     backend = RayBackend(2, timeout=300)
     try:
-        cfg = _train_config(duration=30.0)
+        cfg = _train_config(duration=60.0)
         want = _generation(backend, cfg, genes)  # also starts both actors' servers
+        t0 = time.monotonic()
+        assert _generation(backend, cfg, genes) == want
+        warm = time.monotonic() - t0
         before = backend.pids()
         servers = backend.server_pids()
         got: list[list[float]] = []
         t = threading.Thread(target=lambda: got.append(_generation(backend, cfg, genes)))
         t.start()
-        time.sleep(0.5)
-        assert t.is_alive(), "the generation ended before the kill: make it longer"
+        time.sleep(warm / 3)
+        assert t.is_alive(), f"the generation ended before the kill ({warm / 3:.2f} s in, of {warm:.2f} s)"
         os.kill(before[1] if victim == "actor" else servers[1][0], signal.SIGKILL)
         t.join(timeout=240)
         assert not t.is_alive(), "the generation did not complete after the kill"

@@ -5,7 +5,8 @@
 //!
 //! Then the scenario grid of `benchmark --scenarios all`: 7 policies (passive, skyhook,
 //! groundhook, hybrid, lqr, clipped-lqr and `GRID_POLICY`, a trained policy file, or
-//! skyhook@semi_active without one) × the 10 built-in scenarios × 64 seeds.
+//! skyhook@semi_active without one; a relative path is from the workspace root) × the 10
+//! built-in scenarios × 64 seeds.
 //!
 //! `cargo bench -p halfcar-trainer --bench grid` (set `GRID_REPS` for more repetitions; the
 //! median is reported). Also `GRID_OUT=DIR` writes the grid's results files there.
@@ -47,7 +48,13 @@ fn main() {
 fn scenarios(reps: usize) {
     use halfcar_trainer::scenario::grid::{run_grid, ScenarioGrid};
     use halfcar_trainer::scenario::Library;
-    let trained = std::env::var("GRID_POLICY").unwrap_or_else(|_| "skyhook@semi_active".into());
+    let mut trained = std::env::var("GRID_POLICY").unwrap_or_else(|_| "skyhook@semi_active".into());
+    // cargo runs a bench in its crate's folder: a relative file path is taken from the workspace
+    // root, where the command was typed (an absolute path, or a policy name, as given)
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    if std::path::Path::new(&trained).is_relative() && root.join(&trained).is_file() {
+        trained = root.join(&trained).display().to_string();
+    }
     let grid = ScenarioGrid {
         policies: ["passive", "skyhook", "groundhook", "hybrid", "lqr", "clipped-lqr", trained.as_str()]
             .iter()

@@ -612,12 +612,14 @@ def test_a_killed_actor_or_server_is_recovered_with_the_same_result(ray_cluster:
 def test_the_driver_gives_up_after_its_timeout(ray_cluster: object) -> None:
     from halfcar_gym.distributed import RayBackend
 
-    genes = np.zeros((64, Arch("joint", (16,)).genes(9)))
-    cfg = _train_config(duration=60.0)  # longer than the timeout at Rust speed, even with warm actors
-    backend = RayBackend(2, timeout=0.5)
+    # 256 individuals × 4 roads × 240 s: ~120 M car-steps, over a second at Rust speed on the Zen 5
+    # VM (64 × 60 s, 16× less, once finished inside a 0.5 s timeout there), several times the timeout
+    genes = np.zeros((256, Arch("joint", (16,)).genes(9)))
+    cfg = _train_config(duration=240.0)
+    backend = RayBackend(2, timeout=0.2)
     try:
         t0 = time.monotonic()
-        with pytest.raises(HalfCarTimeoutError, match="within 0.5 s"):
+        with pytest.raises(HalfCarTimeoutError, match="within 0.2 s"):
             _generation(backend, cfg, genes)
         assert time.monotonic() - t0 < 30
     finally:

@@ -577,10 +577,9 @@ def _generation(backend: object, cfg: dict, genes: np.ndarray) -> list[float]:
 def test_a_killed_actor_or_server_is_recovered_with_the_same_result(ray_cluster: object, victim: str) -> None:
     from halfcar_gym.distributed import RayBackend
 
-    # 256 individuals × 4 roads × 60 s (30000 steps): a generation of ~1 s on 2 actors at Rust
-    # speed on the Zen 5 VM (~3 s on the Zen 2 VM, where 30 s once took 1-2 s and then < 0.5 s
-    # on the faster machine). The kill lands a third of the way into a timed warm generation, so
-    # the test does not depend on the machine's speed.
+    # 256 individuals × 4 roads × 60 s (30000 steps, 31 M car-steps). The kill lands a third of
+    # the way into a timed warm generation, so the test does not depend on the machine's speed
+    # (a fixed 0.5 s wait outlasted the whole 30 s generation on the Zen 5 VM).
     genes = np.random.default_rng(0).normal(0, 0.3, (256, Arch("joint", (16,)).genes(9)))
     backend = RayBackend(2, timeout=300)
     try:
@@ -612,8 +611,8 @@ def test_a_killed_actor_or_server_is_recovered_with_the_same_result(ray_cluster:
 def test_the_driver_gives_up_after_its_timeout(ray_cluster: object) -> None:
     from halfcar_gym.distributed import RayBackend
 
-    # 256 individuals × 4 roads × 240 s: ~120 M car-steps, over a second at Rust speed on the Zen 5
-    # VM (64 × 60 s, 16× less, once finished inside a 0.5 s timeout there), several times the timeout
+    # 256 individuals × 4 roads × 240 s (120000 steps, 123 M car-steps): 16× the 64 × 60 s
+    # generation that once finished inside a 0.5 s timeout on the Zen 5 VM, against a 0.2 s timeout
     genes = np.zeros((256, Arch("joint", (16,)).genes(9)))
     cfg = _train_config(duration=240.0)
     backend = RayBackend(2, timeout=0.2)

@@ -320,7 +320,11 @@ fn advance_tile<R: Lanes>(
         // SAFETY: the CPU supports both features the function is compiled for.
         return unsafe { advance_tile_avx2_fma(t, u, k, c, pos, lanes, cost) };
     }
-    advance_tile_body(t, u, k, c, pos, lanes, cost)
+    if lanes == LANES {
+        advance_tile_body(t, u, k, c, pos, LANES, cost)
+    } else {
+        advance_tile_body(t, u, k, c, pos, lanes, cost)
+    }
 }
 
 /// [`advance_tile`] compiled for AVX2 + FMA.
@@ -970,6 +974,7 @@ fn sensors<R: Real>(t: &Tile<R>, l: usize, p: &Plant<R>) -> [R; 9] {
 
 /// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road
 /// horizon is in history slot `newest`.
+#[inline(always)]
 fn write_obs<R: Real>(
     t: &Tile<R>,
     real: usize,
@@ -1239,117 +1244,140 @@ impl<R: Lanes> Batch<R> {
         pos: usize,
         u: &mut Held<R>,
     ) {
-        let k = &d.kernel;
+        let mut out = out;
         let cars = out.rewards.len();
         for (ti, t) in tiles.iter_mut().enumerate() {
             let base = ti * LANES;
             let real = cars.saturating_sub(base).min(LANES);
             // a partial tile computes its real lanes only (rounding N = 1 up to 8 lanes made its
-            // step 305-313 ns against 221-233 ns, criterion `step/default/1`)
-            let lanes = real;
-            // actions, clipped and zero-padded to the tile
-            let mut af = zeros::<R>();
-            let mut ar = zeros::<R>();
-            let one = R::one();
-            for (l, a) in out.actions[base * 2..(base + real) * 2].chunks_exact(2).enumerate() {
-                // max then min is `clamp` for the finite actions `step` admits
-                af[l] = R::of_f32(a[0]).max(-one).min(one);
-                ar[l] = R::of_f32(a[1]).max(-one).min(one);
+            // step 305-313 ns against 221-233 ns, criterion `step/default/1`); a full one with the
+            // lane count a constant, which LLVM vectorises without remainder loops
+            if real == LANES {
+                Self::step_tile(t, base, LANES, &mut out, d, cfg, od, pos, u);
+            } else {
+                Self::step_tile(t, base, real, &mut out, d, cfg, od, pos, u);
             }
-            // branch-free so that it vectorises (the `if` form took 6 instructions per car)
-            for l in 0..lanes {
-                u.live[l] = R::of(((l < real) & !t.pending[l]) as u8 as f64);
-            }
-            let (pe, pc) = d.passive_c;
-            match cfg.control.mode {
-                ControlMode::Active | ControlMode::Passive => {
-                    let fmax = R::of(if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 });
-                    for l in 0..lanes {
-                        u.u_f[l] = af[l] * fmax;
-                        u.u_r[l] = ar[l] * fmax;
-                        u.cef[l] = pe;
-                        u.ccf[l] = pc;
-                        u.cer[l] = pe;
-                        u.ccr[l] = pc;
-                        u.ang_f[l] = d.passive_angle;
-                        u.ang_r[l] = d.passive_angle;
-                    }
-                }
-                ControlMode::SemiActive => {
-                    // the damper map in f64, its coefficients rounded (in f64 the same operations)
-                    for l in 0..lanes {
-                        let (cf, cr) = (d.semi.average(af[l].wide()), d.semi.average(ar[l].wide()));
-                        u.u_f[l] = R::zero();
-                        u.u_r[l] = R::zero();
-                        u.cef[l] = R::of(cf * d.semi.ext_ratio);
-                        u.ccf[l] = R::of(cf * d.semi.comp_ratio);
-                        u.cer[l] = R::of(cr * d.semi.ext_ratio);
-                        u.ccr[l] = R::of(cr * d.semi.comp_ratio);
-                        u.ang_f[l] = R::of(stepper_angle_deg(cf));
-                        u.ang_r[l] = R::of(stepper_angle_deg(cr));
-                    }
-                }
-            }
-            let mut cost = zeros::<R>();
-            advance_tile(t, u, k, &d.course, pos, lanes, &mut cost);
-            let end_pos = (pos + k.substeps) % k.hist_len;
-            // flags, branch-free over the tile: a non-finite state or a displacement beyond the
-            // limit, measured from where the car would rest on the road under it (a measured road
-            // or a kerb may lift the whole car; on the random road this is within millimetres of
-            // the displacement itself)
-            let mut term = [false; LANES];
-            let mut trunc = [false; LANES];
-            let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
-            let limit = R::of(DIVERGENCE_LIMIT);
-            for l in 0..lanes {
-                let x = &t.x;
-                let rest = wb * t.qf[l] + wa * t.qr[l];
-                let within = ((x[0][l] - rest).abs() <= limit)
-                    & ((x[1][l] - rest).abs() <= limit)
-                    & ((x[3][l] - t.qf[l]).abs() <= limit)
-                    & ((x[4][l] - t.qr[l]).abs() <= limit);
-                let finite = x[2][l].is_finite()
-                    & x[5][l].is_finite()
-                    & x[6][l].is_finite()
-                    & x[7][l].is_finite()
-                    & x[8][l].is_finite()
-                    & x[9][l].is_finite();
-                term[l] = !(within & finite);
-                trunc[l] = within & finite & (t.steps[l] >= k.episode_phys);
-            }
-            let rewards = &mut out.rewards[base..base + real];
-            let terminated = &mut out.terminated[base..base + real];
-            let truncated = &mut out.truncated[base..base + real];
-            for l in 0..real {
-                let live = !t.pending[l];
-                rewards[l] = if live { (-cost[l]).narrow() } else { 0.0 };
-                terminated[l] = (live & term[l]) as u8;
-                truncated[l] = (live & trunc[l]) as u8;
-            }
-            // most steps end no episode and start none: skip the per-lane branches then
-            // (an OR over bytes, which vectorises; the fold over bools ran lane by lane)
-            let flags = t.pending[..real].iter().zip(&term[..real]).zip(&trunc[..real]);
-            let any = flags.fold(0u8, |a, ((&p, &te), &tr)| a | p as u8 | te as u8 | tr as u8) != 0;
-            for l in 0..if any { real } else { 0 } {
-                if t.pending[l] {
-                    // NEXT_STEP autoreset: this call starts the new episode. The look-ahead's
-                    // last `lead` samples were drawn but never driven: the new episode starts
-                    // where the stream of a car without look-ahead would be, so that every
-                    // episode's road is the same for every `road.preview`.
-                    rng::rewind_pairs(&mut t.rng[l], k.lead as u64);
-                    reset_lane(t, l, k, &d.course, end_pos);
-                } else if term[l] | trunc[l] {
-                    t.pending[l] = true;
-                    if term[l] {
-                        // a diverged car pays for the rest of its episode: the control periods
-                        // left after this one, plus this one (here, off the vectorised path)
-                        let left = (k.episode_phys.saturating_sub(t.steps[l]) as f64 / k.substeps as f64).round() + 1.0;
-                        rewards[l] = (-DIVERGED_COST * left) as f32;
-                    }
-                }
-            }
-            write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], &mut u.obs);
         }
+    }
+
+    /// One tile's step: its `real` lanes are cars `base..base + real` of the chunk.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn step_tile(
+        t: &mut Tile<R>,
+        base: usize,
+        real: usize,
+        out: &mut ChunkOut<'_>,
+        d: &Derived<R>,
+        cfg: &Config,
+        od: usize,
+        pos: usize,
+        u: &mut Held<R>,
+    ) {
+        let k = &d.kernel;
+        let lanes = real;
+        // actions, clipped and zero-padded to the tile
+        let mut af = zeros::<R>();
+        let mut ar = zeros::<R>();
+        let one = R::one();
+        for (l, a) in out.actions[base * 2..(base + real) * 2].chunks_exact(2).enumerate() {
+            // max then min is `clamp` for the finite actions `step` admits
+            af[l] = R::of_f32(a[0]).max(-one).min(one);
+            ar[l] = R::of_f32(a[1]).max(-one).min(one);
+        }
+        // branch-free so that it vectorises (the `if` form took 6 instructions per car)
+        for l in 0..lanes {
+            u.live[l] = R::of(((l < real) & !t.pending[l]) as u8 as f64);
+        }
+        let (pe, pc) = d.passive_c;
+        match cfg.control.mode {
+            ControlMode::Active | ControlMode::Passive => {
+                let fmax = R::of(if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 });
+                for l in 0..lanes {
+                    u.u_f[l] = af[l] * fmax;
+                    u.u_r[l] = ar[l] * fmax;
+                    u.cef[l] = pe;
+                    u.ccf[l] = pc;
+                    u.cer[l] = pe;
+                    u.ccr[l] = pc;
+                    u.ang_f[l] = d.passive_angle;
+                    u.ang_r[l] = d.passive_angle;
+                }
+            }
+            ControlMode::SemiActive => {
+                // the damper map in f64, its coefficients rounded (in f64 the same operations)
+                for l in 0..lanes {
+                    let (cf, cr) = (d.semi.average(af[l].wide()), d.semi.average(ar[l].wide()));
+                    u.u_f[l] = R::zero();
+                    u.u_r[l] = R::zero();
+                    u.cef[l] = R::of(cf * d.semi.ext_ratio);
+                    u.ccf[l] = R::of(cf * d.semi.comp_ratio);
+                    u.cer[l] = R::of(cr * d.semi.ext_ratio);
+                    u.ccr[l] = R::of(cr * d.semi.comp_ratio);
+                    u.ang_f[l] = R::of(stepper_angle_deg(cf));
+                    u.ang_r[l] = R::of(stepper_angle_deg(cr));
+                }
+            }
+        }
+        let mut cost = zeros::<R>();
+        advance_tile(t, u, k, &d.course, pos, lanes, &mut cost);
+        let end_pos = (pos + k.substeps) % k.hist_len;
+        // flags, branch-free over the tile: a non-finite state or a displacement beyond the
+        // limit, measured from where the car would rest on the road under it (a measured road
+        // or a kerb may lift the whole car; on the random road this is within millimetres of
+        // the displacement itself)
+        let mut term = [false; LANES];
+        let mut trunc = [false; LANES];
+        let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
+        let limit = R::of(DIVERGENCE_LIMIT);
+        for l in 0..lanes {
+            let x = &t.x;
+            let rest = wb * t.qf[l] + wa * t.qr[l];
+            let within = ((x[0][l] - rest).abs() <= limit)
+                & ((x[1][l] - rest).abs() <= limit)
+                & ((x[3][l] - t.qf[l]).abs() <= limit)
+                & ((x[4][l] - t.qr[l]).abs() <= limit);
+            let finite = x[2][l].is_finite()
+                & x[5][l].is_finite()
+                & x[6][l].is_finite()
+                & x[7][l].is_finite()
+                & x[8][l].is_finite()
+                & x[9][l].is_finite();
+            term[l] = !(within & finite);
+            trunc[l] = within & finite & (t.steps[l] >= k.episode_phys);
+        }
+        let rewards = &mut out.rewards[base..base + real];
+        let terminated = &mut out.terminated[base..base + real];
+        let truncated = &mut out.truncated[base..base + real];
+        for l in 0..real {
+            let live = !t.pending[l];
+            rewards[l] = if live { (-cost[l]).narrow() } else { 0.0 };
+            terminated[l] = (live & term[l]) as u8;
+            truncated[l] = (live & trunc[l]) as u8;
+        }
+        // most steps end no episode and start none: skip the per-lane branches then
+        // (an OR over bytes, which vectorises; the fold over bools ran lane by lane)
+        let flags = t.pending[..real].iter().zip(&term[..real]).zip(&trunc[..real]);
+        let any = flags.fold(0u8, |a, ((&p, &te), &tr)| a | p as u8 | te as u8 | tr as u8) != 0;
+        for l in 0..if any { real } else { 0 } {
+            if t.pending[l] {
+                // NEXT_STEP autoreset: this call starts the new episode. The look-ahead's
+                // last `lead` samples were drawn but never driven: the new episode starts
+                // where the stream of a car without look-ahead would be, so that every
+                // episode's road is the same for every `road.preview`.
+                rng::rewind_pairs(&mut t.rng[l], k.lead as u64);
+                reset_lane(t, l, k, &d.course, end_pos);
+            } else if term[l] | trunc[l] {
+                t.pending[l] = true;
+                if term[l] {
+                    // a diverged car pays for the rest of its episode: the control periods
+                    // left after this one, plus this one (here, off the vectorised path)
+                    let left = (k.episode_phys.saturating_sub(t.steps[l]) as f64 / k.substeps as f64).round() + 1.0;
+                    rewards[l] = (-DIVERGED_COST * left) as f32;
+                }
+            }
+        }
+        write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], &mut u.obs);
     }
 }
 

@@ -42,6 +42,10 @@ pub struct BenchArgs {
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
+    /// Measure the in-process env alone (the `local` rows; no server, no remote or floor rows):
+    /// what `python-client/benchmarks/bench_peer.py` runs in short rounds between its numpy rows.
+    #[arg(long)]
+    local_only: bool,
     /// Internal: run the raw echo responder of service NAME (the child of the `raw` row).
     #[arg(long, hide = true, value_name = "NAME")]
     echo_server: Option<String>,
@@ -414,7 +418,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let config = a.config.load()?;
     let max = a.cars.iter().copied().max().unwrap_or(1);
     let name = format!("bench-ipc-{}", std::process::id());
-    let _server = spawn_server(&name, max, 3)?;
+    let _server = if a.local_only { None } else { Some(spawn_server(&name, max, 3)?) };
+    let labels: &[&str] = if a.local_only { &["local"] } else { &["local", "ipc", "ipc-view"] };
     let json: serde_json::Value = serde_json::from_str(&config.to_json())?;
     if !a.json {
         println!(
@@ -424,8 +429,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     for &n in &a.cars {
         let mut local = BatchEnv::new(config.clone(), n)?;
-        let labels = ["local", "ipc", "ipc-view"];
-        let mut pooled: [(u64, Duration, Vec<f64>); 3] = Default::default();
+        let mut pooled: Vec<(u64, Duration, Vec<f64>)> = vec![Default::default(); labels.len()];
         let per_round = a.seconds / a.rounds.max(1) as f64;
         for _ in 0..a.rounds.max(1) {
             // each remote row has the server to itself, as one client would: a second open
@@ -448,7 +452,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 pool.2.extend(s.lat);
             }
         }
-        let mut rate = [0.0; 3];
+        let mut rate = vec![0.0; labels.len()];
         for (i, label) in labels.iter().enumerate() {
             let (steps, total, lat) = &mut pooled[i];
             lat.sort_by(f64::total_cmp);
@@ -468,6 +472,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             for (label, r) in labels.iter().zip(&rate).skip(1) {
                 println!("{n:>7} {:>7} {label:>12} {:>12} {:>13.1}%", "ratio", "", 100.0 * r / rate[0]);
             }
+        }
+        if a.local_only {
+            continue;
         }
         if n > 1 {
             // the hand-over floor: the step's bytes between two cores, against one core

@@ -7,7 +7,8 @@
 //! on each road of MODEL.md §10 against the default random road in the same run: the measured
 //! Belgian block (OpenCRG), a CSV profile, a flat road with events, and speed profiles.
 //! The `precision` group (issue 27) runs the step in f64 and f32 and the physics-only kernel of
-//! each precision in the same run.
+//! each precision in the same run, one after the other; the `ratios` bench alternates them in short
+//! rounds, the ratio to quote on a shared VM whose speed changes from minute to minute.
 //! Run: `cargo bench -p halfcar-env --bench step` (`-- preview`, `-- roads` or `-- precision` for
 //! one group).
 
@@ -134,104 +135,10 @@ fn bench_roads(c: &mut Criterion) {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The physics alone, in precision `R`: what the issue calls a physics-only kernel (RK4 of
-/// MODEL.md §2 with §10's tyre and stops, the road's AR(1) step with its two Box–Muller normals per
-/// car, the action held as a force), structure of arrays in 64-car tiles like the env's kernel and
-/// written with the env's own `derivatives`, `rk4_combine`, `normal_pairs` and `RoadFilter`; without
-/// the fifth derivative evaluation, outputs, cost, Wk filter, metrics, flags and observations. The
-/// `precision` group compares the full step against it in the same run and the same rayon pool.
-mod physics_only {
-    use halfcar_env::model::{derivatives, rk4_combine, Plant, StrutInput};
-    use halfcar_env::real::Real;
-    use halfcar_env::road::RoadFilter;
-    use halfcar_env::{rng, Config};
-    use rayon::prelude::*;
-
-    const LANES: usize = 64;
-
-    #[derive(Clone)]
-    pub struct Tile<R> {
-        x: [[R; LANES]; 10],
-        qf: [R; LANES],
-        qr: [R; LANES],
-        rng: [u64; LANES],
-    }
-
-    pub struct Cars<R> {
-        tiles: Vec<Tile<R>>,
-        plant: Plant<R>,
-        road: RoadFilter<R>,
-        input: StrutInput<R>,
-        h: R,
-    }
-
-    impl<R: Real> Cars<R> {
-        pub fn new(config: &Config, n: usize) -> Self {
-            let z = [R::zero(); LANES];
-            let tiles = (0..n.div_ceil(LANES))
-                .map(|t| Tile {
-                    x: [z; 10],
-                    qf: z,
-                    qr: z,
-                    rng: std::array::from_fn(|l| rng::stream_state(1, (t * LANES + l) as u64)),
-                })
-                .collect();
-            let (ce, cc) = config.damper.coefficients();
-            let input = StrutInput {
-                u_f: R::of(300.0),
-                u_r: R::of(-200.0),
-                c_ext_f: R::of(ce),
-                c_comp_f: R::of(cc),
-                c_ext_r: R::of(ce),
-                c_comp_r: R::of(cc),
-                moment: R::zero(),
-            };
-            Self {
-                tiles,
-                plant: Plant::from_config(config).to(),
-                road: RoadFilter::new(&config.road, config.sim.dt).to(),
-                input,
-                h: R::of(config.sim.dt),
-            }
-        }
-
-        /// One physics step of every car, 4 tiles (256 cars) per parallel work item as in the env.
-        pub fn step(&mut self) {
-            let (p, road, inp, h) = (self.plant, self.road, self.input, self.h);
-            self.tiles.par_chunks_mut(4).for_each(|tiles| {
-                for t in tiles {
-                    advance(t, &p, &road, &inp, h);
-                }
-            });
-        }
-    }
-
-    #[inline(never)]
-    fn advance<R: Real>(t: &mut Tile<R>, p: &Plant<R>, road: &RoadFilter<R>, inp: &StrutInput<R>, h: R) {
-        let (mut n1, mut n2) = ([R::zero(); LANES], [R::zero(); LANES]);
-        rng::normal_pairs(&mut t.rng, LANES, &mut n1, &mut n2);
-        let (half, h6) = (R::of(0.5), h / R::of(6.0));
-        let h2 = half * h;
-        for l in 0..LANES {
-            let (q0f, q0r) = (t.qf[l], t.qr[l]);
-            let (q1f, q1r) = (road.next(q0f, n1[l]), road.next(q0r, n2[l]));
-            let (qmf, qmr) = (half * (q0f + q1f), half * (q0r + q1r));
-            let x: [R; 10] = std::array::from_fn(|i| t.x[i][l]);
-            let (k1, _) = derivatives(&x, q0f, q0r, inp, p);
-            let x2: [R; 10] = std::array::from_fn(|i| h2.mul_add(k1[i], x[i]));
-            let (k2, _) = derivatives(&x2, qmf, qmr, inp, p);
-            let x3: [R; 10] = std::array::from_fn(|i| h2.mul_add(k2[i], x[i]));
-            let (k3, _) = derivatives(&x3, qmf, qmr, inp, p);
-            let x4: [R; 10] = std::array::from_fn(|i| h.mul_add(k3[i], x[i]));
-            let (k4, _) = derivatives(&x4, q1f, q1r, inp, p);
-            for i in 0..10 {
-                t.x[i][l] = rk4_combine(x[i], k1[i], k2[i], k3[i], k4[i], h6);
-            }
-            t.qf[l] = q1f;
-            t.qr[l] = q1r;
-        }
-    }
-}
+// this bench runs the physics-only level alone; the `ratios` bench runs every level
+#[allow(dead_code)]
+#[path = "common/physics.rs"]
+mod physics_only;
 
 /// Issue 27: the step in f64 and f32 at N = 1, 64, 4096, 65 536 (the env's own threads, as every
 /// other group), then at 4096 inside a 2-thread rayon pool the full step and the physics-only
@@ -264,12 +171,13 @@ fn bench_precision(c: &mut Criterion) {
             pool.install(|| bench.iter(|| step(&mut env, &mut b)))
         });
         g.bench_with_input(BenchmarkId::new(format!("pool_physics_only_{name}"), n), &n, |bench, _| {
+            let rk4 = physics_only::Level::Rk4;
             if p == Precision::F64 {
                 let mut cars = physics_only::Cars::<f64>::new(&config(p), n);
-                pool.install(|| bench.iter(|| cars.step()))
+                pool.install(|| bench.iter(|| cars.step(rk4)))
             } else {
                 let mut cars = physics_only::Cars::<f32>::new(&config(p), n);
-                pool.install(|| bench.iter(|| cars.step()))
+                pool.install(|| bench.iter(|| cars.step(rk4)))
             }
         });
     }

@@ -245,7 +245,8 @@ impl<R: Lanes> Tile<R> {
 
 /// A tile's inputs for one step (from the actions and the control mode), held over its
 /// physics steps. Not part of [`Tile`]: a step writes them before it reads them, so they live in
-/// one scratch block per thread that stays in L1 instead of travelling with each tile's state.
+/// one scratch block per thread ([`Scratch`]) that stays in L1 instead of travelling with each
+/// tile's state.
 #[derive(Clone, Debug)]
 struct Held<R> {
     u_f: L<R>,
@@ -258,7 +259,13 @@ struct Held<R> {
     ang_r: L<R>,
     /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
     live: L<R>,
-    /// the observations of a tile, channel-major, before [`transpose_rows`] writes them as rows
+}
+
+/// A thread's scratch for the step of one chunk: the inputs of each of its tiles, and the
+/// observations of a tile, channel-major, before [`transpose_rows`] writes them as rows.
+#[derive(Clone, Debug)]
+struct Scratch<R> {
+    held: [Held<R>; TILES_PER_CHUNK],
     obs: ObsBlock,
 }
 
@@ -305,41 +312,63 @@ struct Kernel<R> {
 /// use) runs the kernel compiled for AVX2 + FMA when the CPU has them: the same IEEE operations,
 /// hence the same bits, at the speed of an `x86-64-v3` build (the software fallback steps ~15×
 /// slower).
+///
+/// One call advances a chunk's tiles (tile `i` has inputs `u[i]` and cars `i·LANES..` of the
+/// chunk's `cars`), so that the hot loop's constants are broadcast into vectors (and, past the
+/// 32 registers, onto the stack) once per chunk instead of once per tile: that prologue was ~12 %
+/// of a per-tile call (perf, f32, 1024 cars). A full tile runs with the lane count a constant:
+/// LLVM's lane loops with a run-time count cost the 4096-car f32 step 8-10 %.
 #[inline(never)]
-fn advance_tile<R: Lanes>(
-    t: &mut Tile<R>,
-    u: &Held<R>,
+fn advance_tiles<R: Lanes>(
+    tiles: &mut [Tile<R>],
+    u: &[Held<R>],
     k: &Kernel<R>,
     c: &Course,
     pos: usize,
-    lanes: usize,
-    cost: &mut L<R>,
+    cars: usize,
+    cost: &mut [L<R>],
 ) {
     #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
     if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports both features the function is compiled for.
-        return unsafe { advance_tile_avx2_fma(t, u, k, c, pos, lanes, cost) };
+        return unsafe { advance_tiles_avx2_fma(tiles, u, k, c, pos, cars, cost) };
     }
-    if lanes == LANES {
-        advance_tile_body(t, u, k, c, pos, LANES, cost)
-    } else {
-        advance_tile_body(t, u, k, c, pos, lanes, cost)
-    }
+    advance_tiles_body(tiles, u, k, c, pos, cars, cost)
 }
 
-/// [`advance_tile`] compiled for AVX2 + FMA.
+/// [`advance_tiles`] compiled for AVX2 + FMA.
 #[cfg(all(target_arch = "x86_64", not(target_feature = "fma")))]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn advance_tile_avx2_fma<R: Lanes>(
-    t: &mut Tile<R>,
-    u: &Held<R>,
+unsafe fn advance_tiles_avx2_fma<R: Lanes>(
+    tiles: &mut [Tile<R>],
+    u: &[Held<R>],
     k: &Kernel<R>,
     c: &Course,
     pos: usize,
-    lanes: usize,
-    cost: &mut L<R>,
+    cars: usize,
+    cost: &mut [L<R>],
 ) {
-    advance_tile_body(t, u, k, c, pos, lanes, cost)
+    advance_tiles_body(tiles, u, k, c, pos, cars, cost)
+}
+
+#[inline(always)]
+fn advance_tiles_body<R: Lanes>(
+    tiles: &mut [Tile<R>],
+    u: &[Held<R>],
+    k: &Kernel<R>,
+    c: &Course,
+    pos: usize,
+    cars: usize,
+    cost: &mut [L<R>],
+) {
+    for (i, ((t, u), cost)) in tiles.iter_mut().zip(u).zip(cost).enumerate() {
+        let lanes = cars.saturating_sub(i * LANES).min(LANES);
+        if lanes == LANES {
+            advance_tile_body(t, u, k, c, pos, LANES, cost)
+        } else {
+            advance_tile_body(t, u, k, c, pos, lanes, cost)
+        }
+    }
 }
 
 /// The road under each lane's wheels after physics step `s` of this control period: the
@@ -1141,14 +1170,14 @@ struct ChunkOut<'a> {
     truncated: &'a mut [u8],
 }
 
-/// What the batch keeps per precision beyond the arithmetic: this thread's [`Held`] block
+/// What the batch keeps per precision beyond the arithmetic: this thread's [`Scratch`] block
 /// (reused by every step: zeroing a fresh one per call cost ~50 ns, a sixth of a one-car step; a
 /// trait because a `thread_local!` cannot be generic) and where the metric sums live. In f64 the
 /// tile's sums are the totals; in f32 they are a block of at most [`FLUSH`] physics steps that
 /// `flush` adds to f64 totals, so that the lane loop runs in f32 alone (f64 sums in it kept LLVM
 /// from vectorising it: 7 M car-steps/s on one thread against 38 M without them).
 trait Lanes: Real {
-    fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T;
+    fn with_scratch<T>(f: impl FnOnce(&mut Scratch<Self>) -> T) -> T;
     /// The tile sums in blocks flushed to f64 totals.
     fn blocked() -> bool;
     /// Called after every physics step of a tile: adds a full block to the totals. The blocks
@@ -1160,32 +1189,32 @@ trait Lanes: Real {
     fn totals(t: &Tile<Self>) -> std::borrow::Cow<'_, Sums<f64>>;
 }
 
-/// A thread-local `Held` block of precision `$t`.
-macro_rules! with_held {
+/// A thread-local `Scratch` block of precision `$t`.
+macro_rules! with_scratch {
     ($t:ty, $f:expr) => {{
+        const HELD: Held<$t> = Held {
+            u_f: [0.0; LANES],
+            u_r: [0.0; LANES],
+            cef: [0.0; LANES],
+            ccf: [0.0; LANES],
+            cer: [0.0; LANES],
+            ccr: [0.0; LANES],
+            ang_f: [0.0; LANES],
+            ang_r: [0.0; LANES],
+            live: [0.0; LANES],
+        };
         thread_local! {
-            static HELD: RefCell<Held<$t>> = const {
-                RefCell::new(Held {
-                    u_f: [0.0; LANES],
-                    u_r: [0.0; LANES],
-                    cef: [0.0; LANES],
-                    ccf: [0.0; LANES],
-                    cer: [0.0; LANES],
-                    ccr: [0.0; LANES],
-                    ang_f: [0.0; LANES],
-                    ang_r: [0.0; LANES],
-                    live: [0.0; LANES],
-                    obs: [[0.0; LANES]; 12],
-                })
+            static SCRATCH: RefCell<Scratch<$t>> = const {
+                RefCell::new(Scratch { held: [HELD; TILES_PER_CHUNK], obs: [[0.0; LANES]; 12] })
             };
         }
-        HELD.with(|u| $f(&mut u.borrow_mut()))
+        SCRATCH.with(|u| $f(&mut u.borrow_mut()))
     }};
 }
 
 impl Lanes for f64 {
-    fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T {
-        with_held!(f64, f)
+    fn with_scratch<T>(f: impl FnOnce(&mut Scratch<Self>) -> T) -> T {
+        with_scratch!(f64, f)
     }
     fn blocked() -> bool {
         false
@@ -1198,8 +1227,8 @@ impl Lanes for f64 {
 }
 
 impl Lanes for f32 {
-    fn with_held<T>(f: impl FnOnce(&mut Held<Self>) -> T) -> T {
-        with_held!(f32, f)
+    fn with_scratch<T>(f: impl FnOnce(&mut Scratch<Self>) -> T) -> T {
+        with_scratch!(f32, f)
     }
     fn blocked() -> bool {
         true
@@ -1232,9 +1261,14 @@ impl Lanes for f32 {
 
 impl<R: Lanes> Batch<R> {
     fn step_chunk(tiles: &mut [Tile<R>], out: ChunkOut<'_>, d: &Derived<R>, cfg: &Config, od: usize, pos: usize) {
-        R::with_held(|u| Self::step_chunk_with(tiles, out, d, cfg, od, pos, u))
+        R::with_scratch(|u| Self::step_chunk_with(tiles, out, d, cfg, od, pos, u))
     }
 
+    /// A chunk's step: every tile's inputs, one [`advance_tiles`] call for the physics of all of
+    /// them, then every tile's flags, rewards, autoresets and observations. A partial tile computes
+    /// its real lanes only (rounding N = 1 up to 8 lanes made its step 305-313 ns against 221-233
+    /// ns, criterion `step/default/1`); a full one runs with the lane count a constant, which LLVM
+    /// vectorises without remainder loops.
     fn step_chunk_with(
         tiles: &mut [Tile<R>],
         out: ChunkOut<'_>,
@@ -1242,39 +1276,42 @@ impl<R: Lanes> Batch<R> {
         cfg: &Config,
         od: usize,
         pos: usize,
-        u: &mut Held<R>,
+        u: &mut Scratch<R>,
     ) {
+        assert!(tiles.len() <= TILES_PER_CHUNK);
         let mut out = out;
         let cars = out.rewards.len();
-        for (ti, t) in tiles.iter_mut().enumerate() {
-            let base = ti * LANES;
-            let real = cars.saturating_sub(base).min(LANES);
-            // a partial tile computes its real lanes only (rounding N = 1 up to 8 lanes made its
-            // step 305-313 ns against 221-233 ns, criterion `step/default/1`); a full one with the
-            // lane count a constant, which LLVM vectorises without remainder loops
-            if real == LANES {
-                Self::step_tile(t, base, LANES, &mut out, d, cfg, od, pos, u);
+        let real = |ti: usize| cars.saturating_sub(ti * LANES).min(LANES);
+        for ((ti, t), held) in tiles.iter().enumerate().zip(&mut u.held) {
+            if real(ti) == LANES {
+                Self::hold_inputs(t, ti * LANES, LANES, &out, d, cfg, held);
             } else {
-                Self::step_tile(t, base, real, &mut out, d, cfg, od, pos, u);
+                Self::hold_inputs(t, ti * LANES, real(ti), &out, d, cfg, held);
+            }
+        }
+        let mut cost = [zeros::<R>(); TILES_PER_CHUNK];
+        advance_tiles(tiles, &u.held, &d.kernel, &d.course, pos, cars, &mut cost);
+        for ((ti, t), cost) in tiles.iter_mut().enumerate().zip(&cost) {
+            if real(ti) == LANES {
+                Self::finish_tile(t, ti * LANES, LANES, cost, &mut out, d, cfg, od, pos, &mut u.obs);
+            } else {
+                Self::finish_tile(t, ti * LANES, real(ti), cost, &mut out, d, cfg, od, pos, &mut u.obs);
             }
         }
     }
 
-    /// One tile's step: its `real` lanes are cars `base..base + real` of the chunk.
-    #[allow(clippy::too_many_arguments)]
+    /// A tile's inputs for the step, from the actions of its `real` cars (cars `base..base + real`
+    /// of the chunk) and the control mode.
     #[inline(always)]
-    fn step_tile(
-        t: &mut Tile<R>,
+    fn hold_inputs(
+        t: &Tile<R>,
         base: usize,
         real: usize,
-        out: &mut ChunkOut<'_>,
+        out: &ChunkOut<'_>,
         d: &Derived<R>,
         cfg: &Config,
-        od: usize,
-        pos: usize,
         u: &mut Held<R>,
     ) {
-        let k = &d.kernel;
         let lanes = real;
         // actions, clipped and zero-padded to the tile
         let mut af = zeros::<R>();
@@ -1319,8 +1356,25 @@ impl<R: Lanes> Batch<R> {
                 }
             }
         }
-        let mut cost = zeros::<R>();
-        advance_tile(t, u, k, &d.course, pos, lanes, &mut cost);
+    }
+
+    /// A tile's flags, rewards (from its mean `cost` per lane), autoresets and observations after
+    /// its physics step.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn finish_tile(
+        t: &mut Tile<R>,
+        base: usize,
+        real: usize,
+        cost: &L<R>,
+        out: &mut ChunkOut<'_>,
+        d: &Derived<R>,
+        cfg: &Config,
+        od: usize,
+        pos: usize,
+        obs: &mut ObsBlock,
+    ) {
+        let k = &d.kernel;
         let end_pos = (pos + k.substeps) % k.hist_len;
         // flags, branch-free over the tile: a non-finite state or a displacement beyond the
         // limit, measured from where the car would rest on the road under it (a measured road
@@ -1330,7 +1384,7 @@ impl<R: Lanes> Batch<R> {
         let mut trunc = [false; LANES];
         let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
         let limit = R::of(DIVERGENCE_LIMIT);
-        for l in 0..lanes {
+        for l in 0..real {
             let x = &t.x;
             let rest = wb * t.qf[l] + wa * t.qr[l];
             let within = ((x[0][l] - rest).abs() <= limit)
@@ -1377,7 +1431,7 @@ impl<R: Lanes> Batch<R> {
                 }
             }
         }
-        write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], &mut u.obs);
+        write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], obs);
     }
 }
 

@@ -1376,51 +1376,64 @@ impl<R: Lanes> Batch<R> {
     ) {
         let k = &d.kernel;
         let end_pos = (pos + k.substeps) % k.hist_len;
-        // flags, branch-free over the tile: a non-finite state or a displacement beyond the
-        // limit, measured from where the car would rest on the road under it (a measured road
-        // or a kerb may lift the whole car; on the random road this is within millimetres of
-        // the displacement itself)
-        let mut term = [false; LANES];
-        let mut trunc = [false; LANES];
-        let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
-        let limit = R::of(DIVERGENCE_LIMIT);
+        // any lane that ends its episode or waits for its autoreset: an OR over the tile, which
+        // vectorises; the flags themselves only when one does
+        let mut flagged = false;
         for l in 0..real {
-            let x = &t.x;
-            let rest = wb * t.qf[l] + wa * t.qr[l];
-            let within = ((x[0][l] - rest).abs() <= limit)
-                & ((x[1][l] - rest).abs() <= limit)
-                & ((x[3][l] - t.qf[l]).abs() <= limit)
-                & ((x[4][l] - t.qr[l]).abs() <= limit);
-            let finite = x[2][l].is_finite()
-                & x[5][l].is_finite()
-                & x[6][l].is_finite()
-                & x[7][l].is_finite()
-                & x[8][l].is_finite()
-                & x[9][l].is_finite();
-            term[l] = !(within & finite);
-            trunc[l] = within & finite & (t.steps[l] >= k.episode_phys);
+            let (te, tr) = episode_flags(t, l, k);
+            flagged |= te | tr | t.pending[l];
         }
         let rewards = &mut out.rewards[base..base + real];
         let terminated = &mut out.terminated[base..base + real];
         let truncated = &mut out.truncated[base..base + real];
+        if !flagged {
+            // most steps end no episode and start none: no per-lane branches then (the flags'
+            // masks and the per-lane loops below cost 7 % of a 1024-car f32 step)
+            for (r, c) in rewards.iter_mut().zip(cost) {
+                *r = (-*c).narrow();
+            }
+            terminated.fill(0);
+            truncated.fill(0);
+        } else {
+            Self::end_episodes(t, real, cost, rewards, terminated, truncated, k, &d.course, end_pos);
+        }
+        write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], obs);
+    }
+
+    /// The flags and rewards of a tile some of whose lanes end their episode or start a new one,
+    /// and those lanes' autoresets.
+    #[allow(clippy::too_many_arguments)]
+    #[cold]
+    fn end_episodes(
+        t: &mut Tile<R>,
+        real: usize,
+        cost: &L<R>,
+        rewards: &mut [f32],
+        terminated: &mut [u8],
+        truncated: &mut [u8],
+        k: &Kernel<R>,
+        course: &Course,
+        end_pos: usize,
+    ) {
+        let mut term = [false; LANES];
+        let mut trunc = [false; LANES];
+        for l in 0..real {
+            (term[l], trunc[l]) = episode_flags(t, l, k);
+        }
         for l in 0..real {
             let live = !t.pending[l];
             rewards[l] = if live { (-cost[l]).narrow() } else { 0.0 };
             terminated[l] = (live & term[l]) as u8;
             truncated[l] = (live & trunc[l]) as u8;
         }
-        // most steps end no episode and start none: skip the per-lane branches then
-        // (an OR over bytes, which vectorises; the fold over bools ran lane by lane)
-        let flags = t.pending[..real].iter().zip(&term[..real]).zip(&trunc[..real]);
-        let any = flags.fold(0u8, |a, ((&p, &te), &tr)| a | p as u8 | te as u8 | tr as u8) != 0;
-        for l in 0..if any { real } else { 0 } {
+        for l in 0..real {
             if t.pending[l] {
                 // NEXT_STEP autoreset: this call starts the new episode. The look-ahead's
                 // last `lead` samples were drawn but never driven: the new episode starts
                 // where the stream of a car without look-ahead would be, so that every
                 // episode's road is the same for every `road.preview`.
                 rng::rewind_pairs(&mut t.rng[l], k.lead as u64);
-                reset_lane(t, l, k, &d.course, end_pos);
+                reset_lane(t, l, k, course, end_pos);
             } else if term[l] | trunc[l] {
                 t.pending[l] = true;
                 if term[l] {
@@ -1431,8 +1444,31 @@ impl<R: Lanes> Batch<R> {
                 }
             }
         }
-        write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], obs);
     }
+}
+
+/// Lane `l`'s (terminated, truncated) after its physics step: a non-finite state or a displacement
+/// beyond the limit, measured from where the car would rest on the road under it (a measured road
+/// or a kerb may lift the whole car; on the random road this is within millimetres of the
+/// displacement itself); else the episode's last physics step. Branch-free, so that the loops
+/// over a tile vectorise.
+#[inline(always)]
+fn episode_flags<R: Real>(t: &Tile<R>, l: usize, k: &Kernel<R>) -> (bool, bool) {
+    let (wa, wb) = (k.plant.a / (k.plant.a + k.plant.b), k.plant.b / (k.plant.a + k.plant.b));
+    let limit = R::of(DIVERGENCE_LIMIT);
+    let x = &t.x;
+    let rest = wb * t.qf[l] + wa * t.qr[l];
+    let within = ((x[0][l] - rest).abs() <= limit)
+        & ((x[1][l] - rest).abs() <= limit)
+        & ((x[3][l] - t.qf[l]).abs() <= limit)
+        & ((x[4][l] - t.qr[l]).abs() <= limit);
+    let finite = x[2][l].is_finite()
+        & x[5][l].is_finite()
+        & x[6][l].is_finite()
+        & x[7][l].is_finite()
+        & x[8][l].is_finite()
+        & x[9][l].is_finite();
+    (!(within & finite), within & finite & (t.steps[l] >= k.episode_phys))
 }
 
 impl VecEnv for BatchEnv {

@@ -21,7 +21,9 @@ Rust step does that work in its warm-up too (masked).
 numpy runs on one thread here: the script sets ``OPENBLAS_NUM_THREADS=1`` (unless it is set) before
 numpy starts, since OpenBLAS's two threads made the peer's step 8× (float64) and 4× (float32)
 slower at N = 4096 on the 2-vCPU EPYC (the thin products hand more work over than they share). The
-Rust env steps N > 256 cars on both cores, as it does for its users.
+Rust env steps N > 256 cars on both cores, as it does for its users; ``RAYON_NUM_THREADS=1`` in the
+environment makes it step on one (the ratio per core, which does not depend on how fast the host
+lets the two vCPUs hand a step over).
 """
 
 from __future__ import annotations
@@ -175,9 +177,12 @@ def main() -> None:
                 rounds.append((peer, rust, rust["car_steps_per_s"] / peer["car_steps_per_s"]))
             rows.append((n, p, *summarise(rounds)))
     blas = os.environ["OPENBLAS_NUM_THREADS"]
+    # the env's threads: RAYON_NUM_THREADS (inherited by bench-ipc) or every CPU
+    rust_threads = os.environ.get("RAYON_NUM_THREADS") or str(os.cpu_count())
     print(
         f"\nMachine: {cpu_model()}, {os.cpu_count()} CPUs; Python {platform.python_version()}, numpy {np.__version__} "
-        f"(OPENBLAS_NUM_THREADS={blas}); {args.seconds} s per row and side in {args.rounds} alternating rounds, "
+        f"(OPENBLAS_NUM_THREADS={blas}); Rust on {rust_threads} thread(s); "
+        f"{args.seconds} s per row and side in {args.rounds} alternating rounds, "
         f"each after 200 ms of warm-up; actions all zero; medians over the rounds\n"
     )
     print(

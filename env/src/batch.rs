@@ -305,7 +305,8 @@ struct Kernel<R> {
     mtvv_gain: R,
 }
 
-/// Advances every lane of a tile by one control period; writes the mean cost per lane.
+/// Advances every lane of a chunk's tiles by one control period; writes each tile's mean cost per
+/// lane.
 ///
 /// The kernel's `mul_add`s are one instruction on a CPU with FMA and a library call without it,
 /// so a build for a target without FMA (plain x86-64, what `cargo install` and most packagers

@@ -3,15 +3,16 @@
 //! RK4: `common/physics.rs`), in f64 and f32 at N = 4096, in many short rounds that alternate the
 //! variants. Each figure is the median over the rounds and each ratio the median of the rounds'
 //! ratios, so that a phase of the machine running slow (the 2-vCPU EPYC VMs change speed by up to
-//! 2× for seconds at a time, which criterion's sequential groups put on one side of a ratio) moves
-//! both sides of every ratio.
+//! 2× for seconds to minutes at a time, which criterion's sequential groups put on one side of a
+//! ratio) moves both sides of every ratio.
 //!
 //! The physics kernels run on a rayon pool of as many threads as the env's step team (the env's
 //! own scheduler, from a thread outside any pool: the path of a user's loop, the server and
 //! `bench-ipc`), 4 tiles per work item like the env. With `RAYON_NUM_THREADS=1` every variant runs
 //! on the calling thread alone: the kernels' own ratio, free of the two threads' hand-over per step
-//! (on the shared VMs that hand-over alone took from ~0.5 µs to ~10 µs per step for minutes at a
-//! time, when 2 threads stepped 4096 cars slower than one).
+//! (on the Zen 5 VM that hand-over took ~0.4 µs per step in one phase and 4–8 µs in the other, for
+//! minutes at a time; in the slow phase the physics kernel on rayon's two threads stepped 4096 cars
+//! slower than on one).
 //!
 //! Run: `cargo bench -p halfcar-env --bench ratios [-- --cars 4096 --rounds 60 --steps 200 --json FILE]`.
 
@@ -150,20 +151,18 @@ fn main() {
                 low * 1e6,
                 100.0 * of_rk4
             );
-            json.push(format!(
-                "{{\"precision\":\"{name}\",\"kernel\":\"{label}\",\"cars\":{},\"median_us\":{},\"lowest_us\":{},\
-                 \"car_steps_per_s\":{},\"of_physics_only\":{of_rk4},\"full_step_ratio\":{ratio},\"ratio_range\":[{rlo},{rhi}]}}",
-                a.cars,
-                med * 1e6,
-                low * 1e6,
-                rate * 1e6
-            ));
+            json.push(serde_json::json!({
+                "precision": name, "kernel": label, "cars": a.cars, "median_us": med * 1e6,
+                "lowest_us": low * 1e6, "car_steps_per_s": rate * 1e6, "of_physics_only": of_rk4,
+                "full_step_ratio": ratio, "ratio_range": [rlo, rhi],
+            }));
         }
     }
     println!("\n- physics (RK4): the issue's physics-only kernel; + outputs: and the fifth derivative evaluation (the accelerations and tyre forces at the new state); + returns: and the cost and the 9 sensor channels an agent receives");
     println!("- full step: `BatchEnv::step` with the default config (sensors observations, metrics, flags, autoreset)");
     if let Some(path) = &a.json {
-        std::fs::write(path, format!("[{}]\n", json.join(",\n"))).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let text = serde_json::to_string_pretty(&json).expect("numbers serialise");
+        std::fs::write(path, text + "\n").unwrap_or_else(|e| panic!("{path}: {e}"));
         println!("- written: {path}");
     }
 }

@@ -13,9 +13,10 @@ anything. The numpy rows are timed the same way.
 
 Each row's ``--seconds`` are split into ``--rounds`` alternating numpy/Rust rounds, and the table
 gives the median over the rounds of each figure and of each round's ratio (with the lowest and
-highest round's ratio): the shared 2-vCPU VMs this runs on change speed by up to 2× for seconds at a
-time, and one long row per side put such a phase on one side only (the same binary measured
-18.4 µs and 29.2 µs per 4096-car step in two runs a minute apart). The peer accumulates its metrics from the first step (``warmup=0``), since the
+highest round's ratio): the shared 2-vCPU VMs this runs on change speed by up to 2× for seconds to
+minutes at a time, and one long row per side put such a phase on one side only (the same binary
+measured 18.4 µs and 29.2 µs per 4096-car step in two runs a minute apart). The peer accumulates
+its metrics from the first step (``warmup=0``), since the
 Rust step does that work in its warm-up too (masked).
 
 numpy runs on one thread here: the script sets ``OPENBLAS_NUM_THREADS=1`` (unless it is set) before

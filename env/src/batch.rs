@@ -303,6 +303,8 @@ struct Kernel<R> {
     /// MTVV's running mean square: `e^{−Δt/τ}` and `Δt/τ`, τ = 1 s
     mtvv_decay: R,
     mtvv_gain: R,
+    /// `sim.metrics`: the lane loop updates the Wk filter and the metric sums and maxima
+    metrics: bool,
 }
 
 /// Advances every lane of a chunk's tiles by one control period; writes each tile's mean cost per
@@ -362,12 +364,15 @@ fn advance_tiles_body<R: Lanes>(
     cars: usize,
     cost: &mut [L<R>],
 ) {
+    // `sim.metrics` as a compile-time flag: a run-time branch inside the lane loop kept LLVM
+    // from vectorising it
     for (i, ((t, u), cost)) in tiles.iter_mut().zip(u).zip(cost).enumerate() {
         let lanes = cars.saturating_sub(i * LANES).min(LANES);
-        if lanes == LANES {
-            advance_tile_body(t, u, k, c, pos, LANES, cost)
-        } else {
-            advance_tile_body(t, u, k, c, pos, lanes, cost)
+        match (lanes == LANES, k.metrics) {
+            (true, true) => advance_tile_body::<R, true>(t, u, k, c, pos, LANES, cost),
+            (true, false) => advance_tile_body::<R, false>(t, u, k, c, pos, LANES, cost),
+            (false, true) => advance_tile_body::<R, true>(t, u, k, c, pos, lanes, cost),
+            (false, false) => advance_tile_body::<R, false>(t, u, k, c, pos, lanes, cost),
         }
     }
 }
@@ -510,7 +515,7 @@ fn advance_road<R: Real>(
 }
 
 #[inline(always)]
-fn advance_tile_body<R: Lanes>(
+fn advance_tile_body<R: Lanes, const METRICS: bool>(
     t: &mut Tile<R>,
     u: &Held<R>,
     k: &Kernel<R>,
@@ -577,6 +582,9 @@ fn advance_tile_body<R: Lanes>(
                 j = (k.mult[i] * y[i]).mul_add(y[i], j);
             }
             cost[l] += j;
+            if !METRICS {
+                continue;
+            }
             // ISO 2631-1 Wk on the passenger acceleration
             let mut wk: [R; 8] = std::array::from_fn(|i| t.wk[i][l]);
             let aw = k.wk.filter(dx[5], &mut wk);
@@ -621,7 +629,9 @@ fn advance_tile_body<R: Lanes>(
             sums.ang_sum_r[l] += m * u.ang_r[l];
             sums.samples[l] += m;
         }
-        R::flush(t);
+        if METRICS {
+            R::flush(t);
+        }
     }
     let inv = R::one() / R::of(k.substeps as f64);
     for c in cost[..lanes].iter_mut() {
@@ -871,6 +881,7 @@ impl<R: Lanes> Batch<R> {
             last: course.len - 1,
             mtvv_decay: R::of((-sim.dt / MTVV_TAU).exp()),
             mtvv_gain: R::of(sim.dt / MTVV_TAU),
+            metrics: sim.metrics,
         };
         let passive_c = config.damper.coefficients();
         let d = Derived {
@@ -1549,6 +1560,9 @@ impl<R: Lanes> Batch<R> {
     }
 
     fn metrics(&mut self) -> Result<Metrics, EnvError> {
+        if !self.d.kernel.metrics {
+            return Err(EnvError::MetricsOff);
+        }
         let n = self.num_cars();
         // the static loads the kernel caps the tyre forces at (an airborne wheel: ratio 0 exactly)
         let (static_f, static_r) = (self.d.kernel.static_f.wide(), self.d.kernel.static_r.wide());

@@ -529,11 +529,16 @@ pub struct SimParams {
     /// throughput, every MODEL.md figure within its tolerance, J̄ and RMS within 1e-4 of f64; the
     /// sums behind every metric stay f64) or `"f64"` (reference runs).
     pub precision: Precision,
+    /// Whether the batched env keeps the MODEL.md §8/§10 metrics (`true`, the default): their
+    /// running sums and maxima are a quarter of an f32 step. `false` for runs that read only
+    /// observations, rewards and flags (RL training): those stay the same to the bit, and
+    /// `metrics()` is an error that names this key.
+    pub metrics: bool,
 }
 
 impl Default for SimParams {
     fn default() -> Self {
-        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0, precision: Precision::F32 }
+        Self { dt: 1e-3, substeps: 1, duration: 10.0, warmup: 1.0, precision: Precision::F32, metrics: true }
     }
 }
 

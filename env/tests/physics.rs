@@ -465,3 +465,54 @@ fn observation_presets_and_scales() {
         }
     }
 }
+
+#[test]
+fn metrics_off_changes_no_observation_reward_or_flag() {
+    // `sim.metrics = false` skips the Wk filter and the metric sums and maxima, nothing a step
+    // returns: over episodes that truncate, diverge and restart, on a full and a partial tile, in
+    // both precisions, every observation, reward and flag is the same to the bit
+    for p in [Precision::F32, Precision::F64] {
+        let mut c = Config::default();
+        c.sim.precision = p;
+        c.sim.duration = 0.3;
+        c.sim.warmup = 0.1;
+        // a 1 MN actuator: the pumped cars leave the road (`divergence_terminates`), the others
+        // (a few kN) ride to the end of their episodes
+        c.control.max_force = 1e6;
+        let n = 70;
+        let mut off = c.clone();
+        off.sim.metrics = false;
+        let mut envs = [BatchEnv::new(c, n).unwrap(), BatchEnv::new(off, n).unwrap()];
+        let od = envs[0].spec().obs_dim;
+        let mut obs = [vec![0.0f32; n * od], vec![0.0f32; n * od]];
+        for (e, o) in envs.iter_mut().zip(&mut obs) {
+            e.reset(3, o).unwrap();
+        }
+        assert_eq!(obs[0], obs[1]);
+        let (mut ends, mut truncations) = (0, 0);
+        for k in 0..1000 {
+            // even cars pump at full force, odd ones ride on small varied actions
+            let pump = if (k / 100) % 2 == 0 { 1.0 } else { -1.0 };
+            let a: Vec<f32> =
+                (0..2 * n).map(|i| if (i / 2) % 2 == 0 { pump } else { 0.001 * ((i + k) % 5) as f32 }).collect();
+            let mut out: Vec<(Vec<f32>, Vec<u8>, Vec<u8>)> = vec![];
+            for (e, o) in envs.iter_mut().zip(&mut obs) {
+                let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![0u8; n], vec![0u8; n]);
+                e.step(&a, StepBuffers { obs: o, rewards: &mut r, terminated: &mut te, truncated: &mut tr }).unwrap();
+                out.push((r, te, tr));
+            }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&obs[0]), bits(&obs[1]), "{p:?}: observations of step {k}");
+            assert_eq!(bits(&out[0].0), bits(&out[1].0), "{p:?}: rewards of step {k}");
+            assert_eq!((&out[0].1, &out[0].2), (&out[1].1, &out[1].2), "{p:?}: flags of step {k}");
+            ends += out[0].1.iter().filter(|&&t| t == 1).count();
+            truncations += out[0].2.iter().filter(|&&t| t == 1).count();
+        }
+        assert!(ends > 0 && truncations > 0, "{p:?}: {ends} terminations, {truncations} truncations");
+        assert!(envs[0].metrics().is_ok());
+        match envs[1].metrics() {
+            Err(e @ EnvError::MetricsOff) => assert!(e.to_string().contains("sim.metrics = false"), "{e}"),
+            other => panic!("{p:?}: metrics() with sim.metrics = false gave {other:?}"),
+        }
+    }
+}

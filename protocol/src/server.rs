@@ -379,6 +379,7 @@ impl Server {
                         eprintln!("halfcar server: session {}: {e}", s.id);
                         let code = match e {
                             EnvError::NotReset => status::NOT_RESET,
+                            EnvError::MetricsOff => status::METRICS_OFF,
                             _ => status::INTERNAL,
                         };
                         drop(resp);

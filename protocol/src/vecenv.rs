@@ -148,6 +148,9 @@ pub enum EnvError {
     /// The server refused a new session (it hosts its maximum number of sessions).
     #[error("{0}")]
     ServerBusy(String),
+    /// `metrics` on an env built with `sim.metrics = false`, which keeps none.
+    #[error("sim.metrics = false: this env keeps no metrics (build it with sim.metrics = true to read them)")]
+    MetricsOff,
     /// Anything else the implementation reports.
     #[error("{0}")]
     Other(String),

@@ -49,6 +49,8 @@ pub mod status {
     pub const SERVER_FULL: u32 = 8;
     /// Anything else.
     pub const INTERNAL: u32 = 9;
+    /// METRICS on a session whose env keeps none (`sim.metrics = false`).
+    pub const METRICS_OFF: u32 = 10;
 }
 
 /// Header of every data-plane request (client → server), 40 bytes. Type name
@@ -303,6 +305,7 @@ pub fn data_error(h: &ResponseHeader, act_dim: usize) -> EnvError {
             }
         }
         status::NOT_RESET => EnvError::NotReset,
+        status::METRICS_OFF => EnvError::MetricsOff,
         status::BAD_REQUEST => {
             EnvError::Transport(format!("server rejected the request as malformed (status {})", h.status))
         }

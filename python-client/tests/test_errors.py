@@ -85,6 +85,24 @@ def test_config_rejected() -> None:
         HalfCarEnv(observation="everything")
 
 
+def test_metrics_off() -> None:
+    """``sim.metrics = false``: the same steps to the bit, and ``metrics()`` names the key."""
+    on, off = HalfCarVectorEnv(3), HalfCarVectorEnv(3, config={"sim": {"metrics": False}})
+    try:
+        np.testing.assert_array_equal(on.reset(seed=4)[0], off.reset(seed=4)[0])
+        a = np.array([[0.3, -0.2], [1.0, 1.0], [-0.5, 0.0]], np.float32)
+        for _ in range(50):
+            for x, y in zip(on.step(a)[:4], off.step(a)[:4]):
+                np.testing.assert_array_equal(x, y)
+        assert on.metrics()["J"].shape == (3,)  # NaN here: 50 steps are all warm-up
+        with pytest.raises(ConfigError, match="sim.metrics = false"):
+            off.metrics()
+        off.step(a)  # still usable
+    finally:
+        on.close()
+        off.close()
+
+
 def test_version_mismatch() -> None:
     with pytest.raises(VersionMismatchError, match="version"):
         HalfCarVectorEnv(1, _protocol_version=99)

@@ -239,6 +239,18 @@ fn bad_inputs_get_typed_errors_and_the_server_keeps_serving() {
         Err(e @ EnvError::UnknownSession(123_456)) => assert!(e.to_string().contains("123456")),
         r => panic!("expected UnknownSession, got {r:?}"),
     }
+    // data plane: metrics of an env that keeps none
+    let mut bare = short_config();
+    bare.sim.metrics = false;
+    let mut no_metrics = RemoteEnv::connect(name, Some(config_json(&bare)), 2, opts()).unwrap();
+    let mut out2 = Outputs::for_env(&no_metrics);
+    no_metrics.reset(0, &mut out2.obs).unwrap();
+    out2.step(&mut no_metrics, &[0.0; 4]).unwrap();
+    match no_metrics.metrics() {
+        Err(e @ EnvError::MetricsOff) => assert!(e.to_string().contains("sim.metrics = false"), "{e}"),
+        r => panic!("expected MetricsOff, got {r:?}"),
+    }
+    drop(no_metrics);
     // server full (3 sessions: good, other, this one; the fourth is refused)
     let third = connect(name, 1);
     match RemoteEnv::connect(name, None, 1, opts()) {

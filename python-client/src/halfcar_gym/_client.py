@@ -412,6 +412,10 @@ class Session:
             )
         if st == w.NOT_RESET:
             raise NotResetError("step called before reset: call reset(seed) first")
+        if st == w.METRICS_OFF:
+            raise ConfigError(
+                "sim.metrics = false: this env keeps no metrics (build it with sim.metrics = true to read them)"
+            )
         if st == w.UNKNOWN_SESSION:
             raise ProtocolError(f"server `{self.name}` does not know session {d0} (was it reclaimed?)")
         raise ProtocolError(f"server `{self.name}` failed with status {st} ({w.STATUS_NAMES.get(st, '?')})")

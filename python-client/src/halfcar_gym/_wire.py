@@ -21,6 +21,7 @@ CONFIG_REJECTED = 6
 BAD_REQUEST = 7
 SERVER_FULL = 8
 INTERNAL = 9
+METRICS_OFF = 10
 
 STATUS_NAMES = {
     OK: "OK",
@@ -33,6 +34,7 @@ STATUS_NAMES = {
     BAD_REQUEST: "BAD_REQUEST",
     SERVER_FULL: "SERVER_FULL",
     INTERNAL: "INTERNAL",
+    METRICS_OFF: "METRICS_OFF",
 }
 
 #: A sender skips notifying a peer whose advertised spin deadline is further away than this, ns.

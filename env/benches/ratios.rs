@@ -54,24 +54,29 @@ fn parse() -> Args {
     a
 }
 
-const VARIANTS: [&str; 4] = ["physics (RK4)", "physics + outputs", "physics + returns", "full step"];
+const VARIANTS: [&str; 5] =
+    ["physics (RK4)", "physics + outputs", "physics + returns", "full step", "full step, no metrics"];
 
 /// Seconds per step of each variant in each round: `[round][variant]`.
-fn measure<R: halfcar_env::real::Real>(p: Precision, a: &Args, pool: &rayon::ThreadPool) -> Vec<[f64; 4]> {
+fn measure<R: halfcar_env::real::Real>(p: Precision, a: &Args, pool: &rayon::ThreadPool) -> Vec<[f64; 5]> {
     let mut config = Config::default();
     config.sim.precision = p;
     let n = a.cars;
     let mut cars = Cars::<R>::new(&config, n);
+    let mut bare = config.clone();
+    bare.sim.metrics = false;
     let mut env = BatchEnv::new(config, n).expect("the default config");
+    let mut env_bare = BatchEnv::new(bare, n).expect("the default config without metrics");
     let od = env.spec().obs_dim;
     let (mut obs, mut rew, mut term, mut trunc) = (vec![0f32; n * od], vec![0f32; n], vec![0u8; n], vec![0u8; n]);
     // the `step` bench's action pattern: both damper branches and the clip exercised
     let act: Vec<f32> = (0..2 * n).map(|k| ((k % 7) as f32 - 3.0) / 3.0).collect();
     env.reset(1, &mut obs).expect("reset");
+    env_bare.reset(1, &mut obs).expect("reset");
     let mut rounds = Vec::with_capacity(a.rounds);
     // one round of warm-up, not kept
     for r in 0..=a.rounds {
-        let mut t = [0.0; 4];
+        let mut t = [0.0; 5];
         for (v, level) in [Level::Rk4, Level::Outputs, Level::Returns].into_iter().enumerate() {
             t[v] = pool.install(|| {
                 let start = Instant::now();
@@ -81,12 +86,15 @@ fn measure<R: halfcar_env::real::Real>(p: Precision, a: &Args, pool: &rayon::Thr
                 start.elapsed().as_secs_f64()
             });
         }
-        let start = Instant::now();
-        for _ in 0..a.steps {
-            let out = StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc };
-            env.step(&act, out).expect("step");
+        for (v, e) in [(3, &mut env), (4, &mut env_bare)] {
+            let start = Instant::now();
+            for _ in 0..a.steps {
+                let out =
+                    StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc };
+                e.step(&act, out).expect("step");
+            }
+            t[v] = start.elapsed().as_secs_f64();
         }
-        t[3] = start.elapsed().as_secs_f64();
         if r > 0 {
             rounds.push(t.map(|s| s / a.steps as f64));
         }
@@ -140,7 +148,7 @@ fn main() {
             let rate = a.cars as f64 / med / 1e6;
             // this kernel's throughput over the physics-only kernel's, round by round
             let of_rk4 = median(rounds.iter().map(|r| r[0] / r[v]).collect());
-            let ratio_cell = if v == 3 {
+            let ratio_cell = if v >= 3 {
                 "-".to_string()
             } else {
                 format!("{:.1} % ({:.1}–{:.1})", 100.0 * ratio, 100.0 * rlo, 100.0 * rhi)
@@ -159,7 +167,7 @@ fn main() {
         }
     }
     println!("\n- physics (RK4): the issue's physics-only kernel; + outputs: and the fifth derivative evaluation (the accelerations and tyre forces at the new state); + returns: and the cost and the 9 sensor channels an agent receives");
-    println!("- full step: `BatchEnv::step` with the default config (sensors observations, metrics, flags, autoreset)");
+    println!("- full step: `BatchEnv::step` with the default config (sensors observations, metrics, flags, autoreset); no metrics: with `sim.metrics = false`");
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&json).expect("numbers serialise");
         std::fs::write(path, text + "\n").unwrap_or_else(|e| panic!("{path}: {e}"));

@@ -257,7 +257,8 @@ struct Held<R> {
     ccr: L<R>,
     ang_f: L<R>,
     ang_r: L<R>,
-    /// 1 for a car that steps this call, 0 for one waiting for autoreset (or padding)
+    /// 1 for a car that steps this call, 0 for one waiting for autoreset (lanes past a partial
+    /// tile's cars are neither written nor read)
     live: L<R>,
 }
 
@@ -1283,7 +1284,7 @@ impl<R: Lanes> Batch<R> {
     /// vectorises without remainder loops.
     fn step_chunk_with(
         tiles: &mut [Tile<R>],
-        out: ChunkOut<'_>,
+        mut out: ChunkOut<'_>,
         d: &Derived<R>,
         cfg: &Config,
         od: usize,
@@ -1291,7 +1292,6 @@ impl<R: Lanes> Batch<R> {
         u: &mut Scratch<R>,
     ) {
         assert!(tiles.len() <= TILES_PER_CHUNK);
-        let mut out = out;
         let cars = out.rewards.len();
         let real = |ti: usize| cars.saturating_sub(ti * LANES).min(LANES);
         for ((ti, t), held) in tiles.iter().enumerate().zip(&mut u.held) {
@@ -1324,7 +1324,6 @@ impl<R: Lanes> Batch<R> {
         cfg: &Config,
         u: &mut Held<R>,
     ) {
-        let lanes = real;
         // actions, clipped and zero-padded to the tile
         let mut af = zeros::<R>();
         let mut ar = zeros::<R>();
@@ -1335,14 +1334,14 @@ impl<R: Lanes> Batch<R> {
             ar[l] = R::of_f32(a[1]).max(-one).min(one);
         }
         // branch-free so that it vectorises (the `if` form took 6 instructions per car)
-        for l in 0..lanes {
-            u.live[l] = R::of(((l < real) & !t.pending[l]) as u8 as f64);
+        for l in 0..real {
+            u.live[l] = R::of(!t.pending[l] as u8 as f64);
         }
         let (pe, pc) = d.passive_c;
         match cfg.control.mode {
             ControlMode::Active | ControlMode::Passive => {
                 let fmax = R::of(if cfg.control.mode == ControlMode::Active { cfg.control.max_force } else { 0.0 });
-                for l in 0..lanes {
+                for l in 0..real {
                     u.u_f[l] = af[l] * fmax;
                     u.u_r[l] = ar[l] * fmax;
                     u.cef[l] = pe;
@@ -1355,7 +1354,7 @@ impl<R: Lanes> Batch<R> {
             }
             ControlMode::SemiActive => {
                 // the damper map in f64, its coefficients rounded (in f64 the same operations)
-                for l in 0..lanes {
+                for l in 0..real {
                     let (cf, cr) = (d.semi.average(af[l].wide()), d.semi.average(ar[l].wide()));
                     u.u_f[l] = R::zero();
                     u.u_r[l] = R::zero();
@@ -1399,8 +1398,8 @@ impl<R: Lanes> Batch<R> {
         let terminated = &mut out.terminated[base..base + real];
         let truncated = &mut out.truncated[base..base + real];
         if !flagged {
-            // most steps end no episode and start none: no per-lane branches then (the flags'
-            // masks and the per-lane loops below cost 7 % of a 1024-car f32 step)
+            // most steps end no episode and start none: no per-lane branches then (the flag
+            // arrays, reward masks and per-lane loops cost 3 % of a 1024-car f32 step)
             for (r, c) in rewards.iter_mut().zip(cost) {
                 *r = (-*c).narrow();
             }

@@ -63,11 +63,39 @@ impl Rng {
         self.uniform() < p
     }
 
-    /// Standard normal (Box–Muller, one of the pair).
+    /// Standard normal (Box–Muller, one of the pair): the GA's mutation, kept for its bits.
     pub fn normal(&mut self) -> f64 {
         let u1 = 1.0 - self.uniform(); // (0, 1]
         let u2 = self.uniform();
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
+    /// Standard normal by `rand_distr`'s ziggurat (one `u64` almost always): the evolution
+    /// strategies' samples, a whole generation's on the thread the evaluation waits for
+    /// (Box–Muller's `ln`, `sqrt` and `cos` were 5 % of the main job's wall time).
+    pub fn standard_normal(&mut self) -> f64 {
+        rand_distr::Distribution::sample(&rand_distr::StandardNormal, self)
+    }
+}
+
+/// The generator as a `rand` source (for `rand_distr`'s distributions).
+impl rand::TryRng for Rng {
+    type Error = std::convert::Infallible;
+
+    fn try_next_u32(&mut self) -> Result<u32, Self::Error> {
+        Ok((self.next_u64() >> 32) as u32)
+    }
+
+    fn try_next_u64(&mut self) -> Result<u64, Self::Error> {
+        Ok(self.next_u64())
+    }
+
+    fn try_fill_bytes(&mut self, dst: &mut [u8]) -> Result<(), Self::Error> {
+        for chunk in dst.chunks_mut(8) {
+            let b = self.next_u64().to_le_bytes();
+            chunk.copy_from_slice(&b[..chunk.len()]);
+        }
+        Ok(())
     }
 }
 

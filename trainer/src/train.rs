@@ -35,11 +35,15 @@
 //! ## Checkpoints
 //! `checkpoint.bin` (bincode) holds the run's definition, the search's state (the GA's
 //! population, or a strategy's mean, step sizes, paths and covariance; the generation and the
-//! generator's state) and the log; it is written to a temporary file and renamed over the old one after every
-//! generation, so a killed process (even `kill -9`) loses at most one generation, and `--resume`
-//! continues bit for bit. The file is also fsynced (against power loss) at most once per
-//! [`FSYNC_INTERVAL_S`] and at the end: an fsync costs ≈ 20 ms here, a third of the paper
-//! preset's whole run if done every generation.
+//! generator's state) and the log; it is written to a temporary file and renamed over the old
+//! one, with `log.csv`, after the first generation, then after the first generation that ends
+//! [`CHECKPOINT_INTERVAL_S`] or more after the last write, and at the end. A killed process
+//! (even `kill -9`) loses at most that much work, and `--resume` redoes it bit for bit: a
+//! generation depends only on the checkpointed state. (Both files hold the whole log, so
+//! writing them every generation grew with the square of the generations: 9 % of the main job's
+//! 1600 generations, on the thread the evaluation waits for.) The checkpoint is also fsynced
+//! (against power loss) at most once per [`FSYNC_INTERVAL_S`] and at the end: an fsync costs
+//! ≈ 20 ms here, a third of the paper preset's whole run if done every generation.
 
 use crate::eval::{lqr_score, preview_lqr_score};
 use crate::ga::{argmax, ranking};
@@ -69,7 +73,7 @@ pub use crate::eval::{
 pub use crate::policy::obs_name;
 pub use crate::run::{
     write_atomic, write_atomic_sync, write_bp_log, write_log, Checkpoint, FitReport, Fitness, LogCsv, LogRow, Pipeline,
-    Preset, RunSpec, Score, FSYNC_INTERVAL_S,
+    Preset, RunSpec, Score, CHECKPOINT_INTERVAL_S, FSYNC_INTERVAL_S,
 };
 
 /// Receives progress.
@@ -194,6 +198,7 @@ fn run_ga(
     obs.start(&stage_name(p), ck.search.generation(), total);
     let mut done = 0;
     let mut last_sync = Instant::now();
+    let mut last_save: Option<Instant> = None;
     while ck.champion.is_none() {
         if opts.stop_after == Some(done) {
             return Ok((ck, true));
@@ -256,18 +261,24 @@ fn run_ga(
         }
         csv.push(&row);
         ck.log.push(row.clone());
-        let sync = last_sync.elapsed().as_secs_f64() >= FSYNC_INTERVAL_S || ck.champion.is_some();
-        if sync {
-            last_sync = Instant::now();
-        }
-        // saved with this generation's wall time, without cloning the state and the log
-        let session_start = std::mem::replace(&mut ck.wall_s, row.wall_s);
-        let saved = ck.save(&opts.out, sync);
-        ck.wall_s = session_start;
-        saved?;
-        csv.write(&opts.out, sync)?;
-        obs.generation(&row, total);
         done += 1;
+        // both files hold the whole log, so writing them every generation cost O(generations²):
+        // 9 % of the main job's 1600 short generations, on the thread the workers wait for
+        let last = ck.champion.is_some() || opts.stop_after == Some(done);
+        if last || last_save.is_none_or(|t| t.elapsed().as_secs_f64() >= CHECKPOINT_INTERVAL_S) {
+            last_save = Some(Instant::now());
+            let sync = last_sync.elapsed().as_secs_f64() >= FSYNC_INTERVAL_S || ck.champion.is_some();
+            if sync {
+                last_sync = Instant::now();
+            }
+            // saved with this generation's wall time, without cloning the state and the log
+            let session_start = std::mem::replace(&mut ck.wall_s, row.wall_s);
+            let saved = ck.save(&opts.out, sync);
+            ck.wall_s = session_start;
+            saved?;
+            csv.write(&opts.out, sync)?;
+        }
+        obs.generation(&row, total);
     }
     obs.finish();
     Ok((ck, false))

@@ -66,3 +66,8 @@ impl Checkpoint {
 /// Minimum seconds between fsyncs of the per-generation checkpoint (each fsync costs ≈ 20 ms on
 /// the development VM, which would be a third of the paper preset's run).
 pub const FSYNC_INTERVAL_S: f64 = 1.0;
+
+/// Minimum seconds between two writes of the checkpoint and `log.csv` during a run (the first
+/// generation and the last are always written): what a killed run can lose and `--resume`
+/// recomputes.
+pub const CHECKPOINT_INTERVAL_S: f64 = 0.25;

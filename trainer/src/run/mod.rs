@@ -12,7 +12,7 @@ pub mod policy_file;
 pub mod spec;
 
 pub use atomic::{write_atomic, write_atomic_sync};
-pub use checkpoint::{Checkpoint, CHECKPOINT_FORMAT, FSYNC_INTERVAL_S};
+pub use checkpoint::{Checkpoint, CHECKPOINT_FORMAT, CHECKPOINT_INTERVAL_S, FSYNC_INTERVAL_S};
 pub use log::{write_bp_log, write_log, FitReport, LogCsv, LogRow};
 pub use policy_file::{PolicyFile, Score};
 pub use spec::{Fitness, Pipeline, Preset, RunSpec, ES_GENERATIONS, ES_ROADS, NEURO_ALGO, NEURO_SNES_SIGMA0};

@@ -254,9 +254,9 @@ pub fn nes_utilities(n: usize) -> Vec<f64> {
     raw.iter().map(|v| v / s - 1.0 / n as f64).collect()
 }
 
-/// `n` standard normal numbers.
+/// `n` standard normal numbers ([`Rng::standard_normal`]).
 pub(crate) fn normals(rng: &mut Rng, n: usize) -> Vec<f64> {
-    (0..n).map(|_| rng.normal()).collect()
+    (0..n).map(|_| rng.standard_normal()).collect()
 }
 
 /// The seed of a strategy's generator: the run seed through a constant of its own, so that a

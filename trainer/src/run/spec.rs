@@ -190,8 +190,8 @@ impl Preset {
     /// generations × 8 roads of 3 s = 204 800 episodes) spent as [`ES_GENERATIONS`] generations
     /// of [`ES_ROADS`] roads. A strategy's update averages over its whole population, so it
     /// makes better use of more, noisier generations than the GA's selection does: seeds 0–4,
-    /// held-out J̄ (docs/src/training.md has every run), CMA-ES 0.7210 at 400 × 8, 0.7175 at
-    /// 1600 × 2; SNES 0.7228 and 0.7175.
+    /// held-out J̄ (docs/src/training.md has every run), CMA-ES 0.7207 at 400 × 8, 0.7177 at
+    /// 1600 × 2; SNES (σ₀ 0.1) 0.7222 at 400 × 8, SNES (σ₀ 0.2) 0.7162 at 1600 × 2.
     pub fn neuro_with(algo: Algo) -> Self {
         let mut p = Self::neuro_ga();
         if algo != Algo::Ga {

@@ -509,3 +509,207 @@ def test_a_worker_runs_as_many_threads_as_ray_gives_its_actor_cpus(ray_cluster: 
         assert backend.worker_threads() == [2]
     finally:
         backend.close()
+
+
+# ------------------------------------------------------------------------- the scenario suite on Ray
+
+#: a short scenario grid: a random road (3 cars) and two events (one car each)
+SCN_GRID = ["--scenarios", "bump,iso-c-20,kerb", "--policies", "skyhook,lqr", "--seeds", "3", "--seed", "2"]
+#: files of a scenario grid that must be the CLI's byte for byte (results.md and report.html
+#: also report the wall time, car-steps/s and thread count)
+SCN_FILES = ["results.csv", "suite.csv", "suite.json", "improvement.svg", "improvement.png"]
+
+
+def _rust_scenario_grid(tmp_path: Path) -> tuple[Path, str]:
+    out = tmp_path / "rust"
+    p = subprocess.run(
+        [train_bin(), "benchmark", *SCN_GRID, "--out", str(out), "--quiet"],
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    return out, p.stdout
+
+
+def test_the_scenario_grid_on_two_ray_actors_writes_the_cli_files(ray_cluster: object, tmp_path: Path) -> None:
+    """benchmark_ray --scenarios with its runs on 2 Ray actors (and on one local worker) writes
+    the results.csv, suite.csv, suite.json and plots of `halfcar-train benchmark --scenarios`,
+    byte for byte, and prints its suite score."""
+    from halfcar_gym import benchmark_ray
+    from halfcar_gym.distributed import RayBackend
+
+    rust, suite = _rust_scenario_grid(tmp_path)
+    assert suite.startswith("suite score v"), suite
+    grid = benchmark_ray.scenario_grid(
+        effective_config(None, []), ["skyhook", "lqr"], ["bump", "iso-c-20", "kerb"], None, 3, 2
+    )
+    backend = RayBackend(2, timeout=300)
+    done: list[int] = []
+    try:
+
+        def runs_on(tasks: list[dict], on_done: object) -> list[dict]:
+            return backend.scenario_runs(grid, tasks, lambda k: done.append(k))
+
+        s = benchmark_ray.run_scenarios(runs_on, grid, tmp_path / "ray", 2)
+        # passive added first, 3 × 3 runs, every one reported done; both actors ran some
+        assert s["runs"] == 9 and len(done) == 9 and sum(done) == s["car_steps"]
+        assert all(len(p) == 1 for p in backend.server_pids())
+    finally:
+        backend.close()
+    assert s["suite"] == suite
+    for f in SCN_FILES:
+        assert (tmp_path / "ray" / f).read_bytes() == (rust / f).read_bytes(), f
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.benchmark_ray", "--address", "local", *SCN_GRID, "--quiet"]
+        + ["--out", str(tmp_path / "l")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert p.stdout == suite
+    for f in SCN_FILES:
+        assert (tmp_path / "l" / f).read_bytes() == (rust / f).read_bytes(), f
+
+
+def test_the_long_scenario_runs_go_first_to_the_first_free_actor() -> None:
+    """The scheduler of RayBackend.scenario_runs on stand-in actors: longest first, each next
+    task to the actor that finished first, answers in task order."""
+    pytest.importorskip("ray")
+    import halfcar_gym.distributed as d
+
+    class Ref:
+        def __init__(self, actor: "Actor", t: tuple[str, str]) -> None:
+            self.actor, self.t = actor, t
+
+    class Method:
+        def __init__(self, actor: "Actor") -> None:
+            self.actor = actor
+
+        def remote(self, grid: object, policy: str, scenario: str) -> Ref:
+            self.actor.got.append(scenario)
+            return Ref(self.actor, (policy, scenario))
+
+    class Actor:
+        def __init__(self, speed: float) -> None:
+            self.speed, self.got = speed, []
+            self.scenario_run = Method(self)
+
+    fast, slow = Actor(10.0), Actor(1.0)
+    steps = {"a": 100, "b": 400, "c": 200, "d": 300}
+    tasks = [{"policy": "p", "scenario": k, "car_steps": v} for k, v in steps.items()]
+    clock = {"t": 0.0}
+    finish: dict[Ref, float] = {}
+
+    class FakeRay:
+        exceptions = d.ray.exceptions
+
+        @staticmethod
+        def put(x: object) -> object:
+            return x
+
+        @staticmethod
+        def wait(refs: list[Ref], num_returns: int, timeout: float) -> tuple[list[Ref], list[Ref]]:
+            for r in refs:
+                finish.setdefault(r, clock["t"] + steps[r.t[1]] / r.actor.speed)
+            first = min(refs, key=lambda r: finish[r])
+            clock["t"] = finish[first]
+            return [first], [r for r in refs if r is not first]
+
+        @staticmethod
+        def get(refs: list[Ref], timeout: float) -> list[dict]:
+            return [{"scenario": r.t[1]} for r in refs]
+
+    b = object.__new__(d.RayBackend)
+    b.actors, b.timeout = [fast, slow], 60.0
+    real = d.ray
+    d.ray = FakeRay  # type: ignore[assignment]
+    try:
+        out = b.scenario_runs({}, tasks)
+    finally:
+        d.ray = real
+    assert [o["scenario"] for o in out] == ["a", "b", "c", "d"]
+    # b (400) to the fast actor, d (300) to the slow one; the fast one is free first (t = 40)
+    # and gets c, then a: the slow one, busy until t = 300, gets nothing else
+    assert (fast.got, slow.got) == (["b", "c", "a"], ["d"])
+
+
+@pytest.mark.parametrize(
+    "args, want",
+    [
+        (["--scenarios", "no-such-scenario"], "unknown scenario \"no-such-scenario\""),
+        (["--scenarios", "bump", "--policies", "bogus"], "scenario \"bump\": policy \"bogus\""),
+        (["--scenarios", "bump", "--roads", "C"], "--scenarios cannot be used with --roads"),
+    ],
+)
+def test_bad_scenario_grids_are_clear_errors_and_write_nothing(args: list[str], want: str, tmp_path: Path) -> None:
+    out = tmp_path / "bad"
+    p = subprocess.run(
+        [sys.executable, "-m", "halfcar_gym.benchmark_ray", "--address", "local", *args, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 2 and want in p.stderr, p.stderr
+    assert not out.exists()
+
+
+#: a short scenario training: 6 individuals on 2 roads of 0.6 s of iso-c-20 (weight 2) and the
+#: bump, 3 generations
+SCN_RUN = ["--scenarios", "iso-c-20:2,bump", "--generations", "3", "--population", "6", "--roads", "2"]
+SCN_RUN += ["--train-duration", "0.6", *SETS, "--no-report", "-q"]
+
+
+@pytest.mark.parametrize("algo", ["ga", None])
+def test_scenario_training_on_two_ray_actors_equals_halfcar_train(
+    ray_cluster: object, algo: str | None, tmp_path: Path
+) -> None:
+    """train_ray --scenarios with its generations on 2 Ray actors (each scoring its chunk
+    against the passive car re-run on the same roads): halfcar-train train --scenarios's log,
+    champion and held-out scenario results, to the bit; with the GA and the default search."""
+    from halfcar_gym.distributed import RayBackend
+    from halfcar_gym.train_ray import train
+
+    args = [*SCN_RUN, *(["--algo", algo] if algo else [])]
+    rust = tmp_path / "rust"
+    subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
+    backend = RayBackend(2, timeout=300)
+    try:
+        assert train([*args, "--out", str(tmp_path / "ray")], backend) == 0
+        assert len(backend.timings) >= 3 and all(len(p) == 1 for p in backend.server_pids())
+    finally:
+        backend.close()
+    ray_ = tmp_path / "ray"
+    assert log_without_wall(ray_ / "log.csv") == log_without_wall(rust / "log.csv")
+    same_policy(Policy.load(rust), Policy.load(ray_))
+    # the held-out scenario table names the champion by its path (the run folders differ)
+    held = [(d / "scenarios" / "results.csv").read_text().replace(str(d), "RUN") for d in (rust, ray_)]
+    assert held[0] == held[1] and "RUN/policy.bin" in held[0]
+    calls = (ray_ / "ray.csv").read_text().splitlines()
+    assert len(calls) > 3 and all(float(c.split(",")[-1]) > 0 for c in calls[1:])
+
+
+def test_a_killed_scenario_driver_resumes_to_the_same_run(tmp_path: Path) -> None:
+    """train_ray --scenarios killed after its first checkpoint, then --resume: the uninterrupted
+    Rust run's log and champion."""
+    args = [("20" if a == "3" else a) for a in SCN_RUN]  # 20 generations
+    assert args[args.index("--generations") + 1] == "20"
+    rust = tmp_path / "rust"
+    subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
+    out = tmp_path / "py"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", *args, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoint.bin").exists() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    p.kill()
+    p.wait(timeout=30)
+    assert not (out / "policy.bin").exists(), "the run finished before the kill: lengthen it"
+    r = train_ray(["--resume", str(out)])
+    assert r.returncode == 0, r.stderr
+    assert log_without_wall(out / "log.csv") == log_without_wall(rust / "log.csv")
+    same_policy(Policy.load(rust), Policy.load(out))

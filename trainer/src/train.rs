@@ -150,11 +150,32 @@ pub fn algo_label(algo: Algo) -> &'static str {
     }
 }
 
-/// Makes a run's generation evaluator from its training config (the preset's episode length
-/// and observation) and its roads per individual, in place of the one `spec.env` names: the
-/// Python package's Ray driver passes one that sends the genes to its actors
-/// ([`train_with`]).
-pub type EvaluatorFactory<'a> = &'a mut dyn FnMut(&Config, usize) -> Result<Box<dyn Evaluator>>;
+/// What a run's generations are evaluated on, handed to an [`EvaluatorFactory`].
+#[derive(Clone, Copy, Debug)]
+pub enum Generations<'a> {
+    /// One road: the training config (the preset's episode length and observation) and the
+    /// roads per individual.
+    Road {
+        /// The training config.
+        config: &'a Config,
+        /// Roads per individual.
+        roads: usize,
+    },
+    /// `--scenarios`: what [`crate::scenario::train::evaluator`] builds the
+    /// [`crate::scenario::train::ScenarioEvaluator`] of.
+    Scenarios {
+        /// The run's base config (the car; every scenario sets its road).
+        config: &'a Config,
+        /// The run spec's scenarios ([`crate::scenario::train::to_toml`], weights included).
+        scenarios: &'a str,
+        /// The run's preset.
+        preset: &'a Preset,
+    },
+}
+
+/// Makes a run's generation evaluator in place of the one `spec.env` names: the Python
+/// package's Ray driver passes one that sends the genes to its actors ([`train_with`]).
+pub type EvaluatorFactory<'a> = &'a mut dyn FnMut(&Generations<'_>) -> Result<Box<dyn Evaluator>>;
 
 /// Runs the GA stage (from scratch or a checkpoint) and returns the checkpoint at its end.
 fn run_ga(
@@ -170,16 +191,13 @@ fn run_ga(
     let tcfg = p.train_config(config);
     let req = p.requirements(config);
     let mut eval: Box<dyn Evaluator> = match (&spec.env, factory) {
-        (_, Some(_)) if !spec.scenarios.is_empty() => {
-            bail!("--scenarios trains in-process only (halfcar-train train), not with another evaluator")
+        (_, Some(make)) if !spec.scenarios.is_empty() => {
+            make(&Generations::Scenarios { config, scenarios: &spec.scenarios, preset: p })?
         }
-        (_, Some(make)) => make(&tcfg, p.roads)?,
+        (_, Some(make)) => make(&Generations::Road { config: &tcfg, roads: p.roads })?,
         _ if !spec.scenarios.is_empty() => {
             anyhow::ensure!(spec.env == EnvChoice::Local, "--scenarios trains in-process (--env local)");
-            let scenarios = crate::scenario::train::from_toml(&spec.scenarios)?;
-            let od = observation_channels(&tcfg).0.len();
-            let passive = p.arch.policy(od, &vec![0.0; p.arch.genes(od)], req, "passive");
-            Box::new(crate::scenario::train::ScenarioEvaluator::new(p, config, &scenarios, passive)?)
+            Box::new(crate::scenario::train::evaluator(p, config, &spec.scenarios)?)
         }
         (EnvChoice::Local, None) => Box::new(LocalEvaluator::new(&tcfg, p.roads)?),
         (e, None) => Box::new(SerialEvaluator::new(e.make(&tcfg, p.roads)?)),

@@ -13,6 +13,11 @@
 //! | `spec` | `config` | – | `ok`, `spec` (the env's `EnvSpec`) | – |
 //! | `bench_cell` | `config` (the grid's base config), `policy`, `road`, `speed`, `seeds`, `seed` | – | `ok`, `description`, `mode`, `names` | the cell's per-car metrics, row-major |
 //! | `bench_write` | `config`, `policies`, `roads`, `speeds`, `seeds`, `seed`, `runs` (per cell: `policy`, `description`, `mode`, `road`, `speed`, `names`), `wall_seconds`, `threads`, `out` | every run's metrics in `runs` order | `ok` | – |
+//! | `scenario_evaluate` | `config` (the run's base config), `scenarios` (the run spec's TOML), `preset` (the run's [`Preset`]), `arch`, `seed`, `individuals` | `individuals × genes` | `ok`, `seconds` | 7 per individual: the scenario score ([`scenario::train`]) and six NaN |
+//! | `scenario_spec` | `config`, `scenarios`, `preset` | – | `ok`, `spec`, `car_steps` (per individual and evaluation) | – |
+//! | `scenario_plan` | `config`, `policies`, `scenarios` (`--scenarios` items), optional `scenario_file`, `seeds`, `seed` | – | `ok`, `tasks` (per run in results order: `policy`, `scenario`, `car_steps`), `car_steps`, `scenarios` | – |
+//! | `scenario_run` | the grid's fields as `scenario_plan`, `policy`, `scenario` | – | `ok`, `description`, `mode`, `names`, `settling`, `car_steps` | per-car metrics row-major, then (when `settling`) the per-car settling times |
+//! | `scenario_write` | the grid's fields, `runs` (per run: `policy`, `scenario`, `description`, `mode`, `names`, `settling`, `car_steps`), `wall_seconds`, `threads`, `out` | every run's values in `runs` order | `ok`, `suite` (the printed suite score), `rows` | – |
 //! | `ping` | – | – | `ok`, `pid`, `threads` | – |
 //!
 //! A failure answers `{"ok":false,"error":"…"}`. Genes, J values and metrics travel as raw `f64`:
@@ -23,6 +28,13 @@
 //! every cell; `bench_write` is [`crate::bench::write_outputs`] on the collected runs, so a grid
 //! spread over workers writes the `results.csv` of the in-process grid.
 //!
+//! The `scenario_*` requests are `halfcar-train benchmark --scenarios` and `train --scenarios`
+//! spread over workers: `scenario_plan` is [`scenario::grid::tasks`] (every policy check before any
+//! simulation), `scenario_run` one task ([`scenario::run`]), `scenario_write`
+//! [`scenario::grid::write_outputs`] on the collected runs; `scenario_evaluate` is a chunk of a
+//! generation on [`scenario::train::evaluator`] (the passive car re-run in every chunk on the same
+//! roads, so a chunk's scores are the whole generation's).
+//!
 //! `evaluate`: individual `j` drives roads `seed .. seed + roads` (car `j·roads + r` on stream
 //! `seed + r`, [`LocalEvaluator`]), so a chunk of a generation gives the same J̄ here as the
 //! whole generation in one process. `heldout`: car `i` on stream `seed + i`, as
@@ -32,6 +44,10 @@ use crate::arch::Arch;
 use crate::bench::{run_cell, write_outputs, Grid, GridResults, Run};
 use crate::eval::{episode_cars, evaluate_genes, Evaluator, LocalEvaluator};
 use crate::policy::Requirements;
+use crate::run::spec::Preset;
+use crate::scenario::{
+    self, grid::ScenarioGrid, grid::ScenarioResults, train::ScenarioEvaluator, Library, ScenarioRun,
+};
 use anyhow::{Context, Result};
 use halfcar_env::params::{ControlMode, RoadClass};
 use halfcar_env::{BatchEnv, Config};
@@ -83,7 +99,77 @@ enum Request {
         threads: usize,
         out: String,
     },
+    ScenarioEvaluate {
+        config: serde_json::Value,
+        scenarios: String,
+        preset: serde_json::Value,
+        arch: String,
+        seed: u64,
+        individuals: usize,
+    },
+    ScenarioSpec {
+        config: serde_json::Value,
+        scenarios: String,
+        preset: serde_json::Value,
+    },
+    ScenarioPlan {
+        #[serde(flatten)]
+        grid: GridRequest,
+    },
+    ScenarioRun {
+        #[serde(flatten)]
+        grid: GridRequest,
+        policy: String,
+        scenario: String,
+    },
+    ScenarioWrite {
+        #[serde(flatten)]
+        grid: GridRequest,
+        runs: Vec<ScenarioRunHead>,
+        wall_seconds: f64,
+        threads: usize,
+        out: String,
+    },
     Ping,
+}
+
+/// A scenario grid as `halfcar-train benchmark --scenarios` takes it.
+#[derive(Debug, Deserialize)]
+struct GridRequest {
+    config: serde_json::Value,
+    policies: Vec<String>,
+    /// `--scenarios` items: names, `all`, FILE.toml.
+    scenarios: Vec<String>,
+    scenario_file: Option<String>,
+    seeds: usize,
+    seed: u64,
+}
+
+impl GridRequest {
+    fn grid(&self) -> Result<ScenarioGrid> {
+        let mut lib = Library::with_file(self.scenario_file.as_deref().map(std::path::Path::new))?;
+        let items = if self.scenarios.is_empty() { vec!["all".to_string()] } else { self.scenarios.clone() };
+        Ok(ScenarioGrid {
+            policies: self.policies.clone(),
+            scenarios: lib.select(&items)?,
+            seeds: self.seeds,
+            seed: self.seed,
+            config: config_of(&self.config)?,
+        })
+    }
+}
+
+/// A (policy, scenario) run in a `scenario_write` request (its metrics, then its settling times
+/// when `settling`, follow as f64).
+#[derive(Debug, Deserialize)]
+struct ScenarioRunHead {
+    policy: String,
+    scenario: String,
+    description: String,
+    mode: ControlMode,
+    names: Vec<String>,
+    settling: bool,
+    car_steps: u64,
 }
 
 /// A cell's run in a `bench_write` request (its metrics follow as f64).
@@ -123,10 +209,18 @@ fn grid(
 /// Evaluators kept between requests (one per training config and number of roads).
 const MAX_EVALUATORS: usize = 4;
 
+/// Scenario evaluators kept between requests (one per run).
+const MAX_SCENARIO_EVALUATORS: usize = 2;
+
 /// The state of a worker: evaluators (with their batches) kept between requests.
 #[derive(Default)]
 pub struct Worker {
     evaluators: Vec<(String, usize, LocalEvaluator)>,
+    scenario_evaluators: Vec<(String, ScenarioEvaluator)>,
+}
+
+fn preset_of(v: &serde_json::Value) -> Result<Preset> {
+    serde_json::from_value(v.clone()).context("the request's preset")
 }
 
 fn config_of(v: &serde_json::Value) -> Result<Config> {
@@ -181,6 +275,27 @@ impl Worker {
             }
         };
         Ok(&mut self.evaluators[i].2)
+    }
+
+    fn scenario_evaluator(
+        &mut self,
+        config: &serde_json::Value,
+        scenarios: &str,
+        preset: &serde_json::Value,
+    ) -> Result<&mut ScenarioEvaluator> {
+        let key = format!("{config}\n{preset}\n{scenarios}");
+        let i = match self.scenario_evaluators.iter().position(|(k, _)| *k == key) {
+            Some(i) => i,
+            None => {
+                let ev = scenario::train::evaluator(&preset_of(preset)?, &config_of(config)?, scenarios)?;
+                if self.scenario_evaluators.len() >= MAX_SCENARIO_EVALUATORS {
+                    self.scenario_evaluators.remove(0);
+                }
+                self.scenario_evaluators.push((key, ev));
+                self.scenario_evaluators.len() - 1
+            }
+        };
+        Ok(&mut self.scenario_evaluators[i].1)
     }
 
     fn try_handle(&mut self, request: &[u8]) -> Result<Vec<u8>> {
@@ -244,6 +359,93 @@ impl Worker {
                 let results = GridResults { grid: g, runs: cells, wall_seconds, car_steps, threads };
                 write_outputs(&results, std::path::Path::new(&out))?;
                 Ok(answer(serde_json::json!({"ok": true}), &[]))
+            }
+            Request::ScenarioEvaluate { config, scenarios, preset, arch, seed, individuals } => {
+                let arch = Arch::parse(&arch)?;
+                let p = preset_of(&preset)?;
+                anyhow::ensure!(arch == p.arch, "arch {} is not the preset's ({})", arch.spec(), p.arch.spec());
+                let req = p.requirements(&config_of(&config)?);
+                let ev = self.scenario_evaluator(&config, &scenarios, &preset)?;
+                let ng = arch.genes(ev.spec().obs_dim);
+                let flat = f64s(rest, individuals * ng, "scenario_evaluate")?;
+                let genes: Vec<Vec<f64>> = flat.chunks(ng.max(1)).map(<[f64]>::to_vec).collect();
+                // the preset's name, as `train` names its networks (evaluate_with_fitness)
+                let eps = evaluate_genes(ev, &arch, &genes, req, &p.name, seed)?;
+                let values: Vec<f64> = eps.iter().flat_map(|e| std::iter::once(e.j).chain(e.ms)).collect();
+                Ok(answer(serde_json::json!({"ok": true, "seconds": t0.elapsed().as_secs_f64()}), &values))
+            }
+            Request::ScenarioSpec { config, scenarios, preset } => {
+                let (p, cfg) = (preset_of(&preset)?, config_of(&config)?);
+                let spec = scenario::train::spec(&p, &cfg, &scenarios)?;
+                let car_steps = scenario::train::car_steps_per_individual(&p, &cfg, &scenarios)?;
+                Ok(answer(serde_json::json!({"ok": true, "spec": spec, "car_steps": car_steps}), &[]))
+            }
+            Request::ScenarioPlan { grid } => {
+                let g = grid.grid()?;
+                let mut tasks = Vec::new();
+                for (p, s) in scenario::grid::tasks(&g)? {
+                    let steps = s.config(&g.config)?.sim.episode_steps() * s.cars(g.seeds) as u64;
+                    tasks.push(serde_json::json!({"policy": p, "scenario": s.name, "car_steps": steps}));
+                }
+                let json = serde_json::json!({"ok": true, "tasks": tasks, "car_steps": g.car_steps()?,
+                    "scenarios": g.scenarios.iter().map(|s| s.name.clone()).collect::<Vec<_>>()});
+                Ok(answer(json, &[]))
+            }
+            Request::ScenarioRun { grid, policy, scenario } => {
+                let g = grid.grid()?;
+                let sc = g
+                    .scenarios
+                    .iter()
+                    .find(|s| s.name == scenario)
+                    .with_context(|| format!("scenario {scenario:?} is not one of the grid's"))?;
+                anyhow::ensure!(g.seeds >= 1, "seeds = 0 is out of range: at least 1");
+                let run = scenario::run(&policy, sc, &g.config, g.seeds, g.seed, &mut |_| {})?;
+                let json = serde_json::json!({"ok": true, "description": run.description, "mode": run.mode,
+                    "names": run.metrics.names, "settling": !run.settling.is_empty(), "car_steps": run.car_steps,
+                    "seconds": t0.elapsed().as_secs_f64()});
+                let values: Vec<f64> = run.metrics.values.iter().chain(&run.settling).copied().collect();
+                Ok(answer(json, &values))
+            }
+            Request::ScenarioWrite { grid, runs, wall_seconds, threads, out } => {
+                let g = grid.grid()?;
+                let mut want = 0;
+                let mut shapes = Vec::with_capacity(runs.len());
+                for r in &runs {
+                    let sc = g
+                        .scenarios
+                        .iter()
+                        .find(|s| s.name == r.scenario)
+                        .with_context(|| format!("run of scenario {:?}: not one of the grid's", r.scenario))?;
+                    let cars = sc.cars(g.seeds);
+                    shapes.push(cars);
+                    want += cars * (r.names.len() + usize::from(r.settling));
+                }
+                let values = f64s(rest, want, "scenario_write")?;
+                let mut off = 0;
+                let mut out_runs = Vec::with_capacity(runs.len());
+                for (r, cars) in runs.into_iter().zip(shapes) {
+                    let k = cars * r.names.len();
+                    let metrics = Metrics { names: r.names, num_envs: cars, values: values[off..off + k].to_vec() };
+                    off += k;
+                    let settling = if r.settling { values[off..off + cars].to_vec() } else { vec![] };
+                    off += settling.len();
+                    out_runs.push(ScenarioRun {
+                        policy: r.policy,
+                        description: r.description,
+                        mode: r.mode,
+                        scenario: r.scenario,
+                        metrics,
+                        settling,
+                        car_steps: r.car_steps,
+                    });
+                }
+                let car_steps = g.car_steps()?;
+                let results = ScenarioResults { grid: g, runs: out_runs, wall_seconds, car_steps, threads };
+                let written = scenario::grid::write_outputs(&results, std::path::Path::new(&out))?;
+                Ok(answer(
+                    serde_json::json!({"ok": true, "suite": written.suite.lines(), "rows": written.rows.len()}),
+                    &[],
+                ))
             }
             Request::Heldout { config, arch, cars, seed } => {
                 anyhow::ensure!(cars >= 1, "cars = 0 is out of range: at least 1");

@@ -16,13 +16,14 @@
 
 use anyhow::{bail, ensure};
 use clap::Parser;
-use halfcar_env::{BatchEnv, Config};
+use halfcar_env::BatchEnv;
 use halfcar_protocol::{EnvSpec, VecEnv};
 use halfcar_trainer::arch::Arch;
 use halfcar_trainer::cli::train::TrainArgs;
 use halfcar_trainer::eval::{Episode, Evaluator};
 use halfcar_trainer::mlp::NetPolicy;
 use halfcar_trainer::policy::Requirements;
+use halfcar_trainer::train::Generations;
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 use std::sync::{Arc, Mutex};
@@ -109,7 +110,9 @@ impl Evaluator for PyEvaluator {
 /// `evaluate(config_json: str, arch: str, roads: int, seed: int, individuals: int, genes: bytes)
 /// -> bytes`, the genes `individuals` rows of little-endian f64, the answer 7 little-endian f64
 /// per individual (J̄, then the six Table 1 mean squares: the worker's `evaluate` op with
-/// `"episodes": true`). An exception it raises (`KeyboardInterrupt` on Ctrl-C among them)
+/// `"episodes": true`). For `--scenarios` `config_json` is instead
+/// `{"scenario_training": {"config": …, "scenarios": …, "preset": …}}` (the fields of the
+/// worker's `scenario_evaluate` op) and the answer the scenario score, then six NaN. An exception it raises (`KeyboardInterrupt` on Ctrl-C among them)
 /// ends the run and is raised here.
 #[pyfunction]
 #[pyo3(signature = (argv, evaluate = None))]
@@ -126,10 +129,24 @@ pub fn train(py: Python<'_>, argv: Vec<String>, evaluate: Option<Py<PyAny>>) -> 
     let result = py.detach(move || match evaluate {
         None => halfcar_trainer::cli::train::run(cli.args),
         Some(callback) => {
-            let mut make = |config: &Config, roads: usize| -> anyhow::Result<Box<dyn Evaluator>> {
-                let spec = BatchEnv::new(config.clone(), roads)?.spec().clone();
+            let mut make = |job: &Generations<'_>| -> anyhow::Result<Box<dyn Evaluator>> {
+                let (config, roads, spec) = match *job {
+                    Generations::Road { config, roads } => {
+                        (config.to_json(), roads, BatchEnv::new(config.clone(), roads)?.spec().clone())
+                    }
+                    Generations::Scenarios { config, scenarios, preset } => {
+                        let base: serde_json::Value = serde_json::from_str(&config.to_json())?;
+                        let job = serde_json::json!({"scenario_training": {
+                            "config": base, "scenarios": scenarios, "preset": serde_json::to_value(preset)?}});
+                        (
+                            job.to_string(),
+                            preset.roads,
+                            halfcar_trainer::scenario::train::spec(preset, config, scenarios)?,
+                        )
+                    }
+                };
                 let callback = Python::attach(|py| callback.clone_ref(py));
-                Ok(Box::new(PyEvaluator { callback, config: config.to_json(), roads, spec, error: slot.clone() }))
+                Ok(Box::new(PyEvaluator { callback, config, roads, spec, error: slot.clone() }))
             };
             halfcar_trainer::cli::train::run_with(cli.args, Some(&mut make))
         }

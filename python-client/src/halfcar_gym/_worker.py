@@ -289,6 +289,48 @@ class NativeWorker:
         """``bench::write_outputs`` of a grid's collected runs (``results.csv``, ``results.md``, plots)."""
         self._retry(lambda w: w.call({"op": "bench_write", **head}, values))
 
+    def scenario_evaluate(
+        self, job: dict[str, Any], arch: str, genes: np.ndarray, seed: int
+    ) -> tuple[np.ndarray, float]:
+        """The scenario score of each row of ``genes`` for a ``train --scenarios`` run ``job``
+        (``config``, ``scenarios``, ``preset``: the worker's ``scenario_evaluate``), shape
+        ``(n, 7)`` (the score, then six NaN: :meth:`evaluate`'s episodes), and this call's seconds."""
+        t0 = time.perf_counter()
+        genes = np.asarray(genes, dtype=np.float64)
+        head = {"op": "scenario_evaluate", **job, "arch": arch, "seed": int(seed), "individuals": len(genes)}
+        values = self._retry(lambda w: w.call(head, genes)[1])
+        return values.reshape(len(genes), 7), time.perf_counter() - t0
+
+    def scenario_evaluate_packed(
+        self, job: dict[str, Any], arch: str, seed: int, cols: int, *parts: bytes
+    ) -> tuple[np.ndarray, float]:
+        """:meth:`scenario_evaluate` with the genes as :func:`pack_genes` parts."""
+        return self.scenario_evaluate(job, arch, unpack_genes(cols, parts), seed)
+
+    def scenario_spec(self, job: dict[str, Any]) -> dict[str, Any]:
+        """The env spec of a ``train --scenarios`` run ``job`` and the car-steps one individual
+        drives per evaluation (``spec``, ``car_steps``)."""
+        return self._retry(lambda w: w.call({"op": "scenario_spec", **job})[0])
+
+    def scenario_plan(self, grid: dict[str, Any]) -> dict[str, Any]:
+        """The runs of a ``benchmark --scenarios`` grid (``config``, ``policies``, ``scenarios``,
+        ``scenario_file``, ``seeds``, ``seed``) in results order, each checked before any
+        simulation: ``tasks`` (``policy``, ``scenario``, ``car_steps``), ``car_steps``, ``scenarios``."""
+        return self._retry(lambda w: w.call({"op": "scenario_plan", **grid})[0])
+
+    def scenario_run(self, grid: dict[str, Any], policy: str, scenario: str) -> dict[str, Any]:
+        """One (policy, scenario) run of a grid (``scenario::run``): the policy's description and
+        mode, the metric names, whether settling times follow, the car-steps, the worker's
+        seconds, and ``values`` (per-car metrics row-major, then the settling times)."""
+        head = {"op": "scenario_run", **grid, "policy": policy, "scenario": scenario}
+        reply, values = self._retry(lambda w: w.call(head))
+        return {**reply, "values": values}
+
+    def scenario_write(self, head: dict[str, Any], values: np.ndarray) -> dict[str, Any]:
+        """``scenario::grid::write_outputs`` of a grid's collected runs; answers ``suite`` (the
+        suite score's lines as ``halfcar-train benchmark --scenarios`` prints them) and ``rows``."""
+        return self._retry(lambda w: w.call({"op": "scenario_write", **head}, values))[0]
+
     def close(self) -> None:
         """Stops the Rust worker process."""
         if self.worker is not None:

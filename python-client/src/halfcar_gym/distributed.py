@@ -146,6 +146,65 @@ class RayBackend:
         ]
         return self._get(refs, f"{len(tasks)} benchmark cells of {seeds} cars")
 
+    def scenario_evaluate(self, job: dict[str, Any], arch: str, genes: np.ndarray, seed: int) -> np.ndarray:
+        """The scenario score of each row of ``genes`` for a ``train --scenarios`` run ``job``
+        (:meth:`halfcar_gym._worker.NativeWorker.scenario_evaluate`), shape ``(n, 7)``, the
+        generation cut into one chunk per actor. Each actor re-runs the passive car on the same
+        roads, so a chunk's ratios and penalties (and its scores) are the whole generation's."""
+        t0 = time.perf_counter()
+        genes = np.asarray(genes, dtype=np.float64)
+        chunks = [c for c in np.array_split(np.arange(len(genes)), len(self.actors)) if len(c)]
+        refs = []
+        for a, c in zip(self.actors, chunks):
+            cols, parts = pack_genes(genes[c])
+            refs.append(a.scenario_evaluate_packed.remote(job, arch, int(seed), cols, *parts))
+        parts = self._get(refs, f"a scenario generation of {len(genes)} individuals (roads from seed {seed})")
+        self.timings.append((time.perf_counter() - t0, max(s for _, s in parts), len(genes)))
+        return np.concatenate([v for v, _ in parts])
+
+    def scenario_spec(self, job: dict[str, Any]) -> dict[str, Any]:
+        """:meth:`halfcar_gym._worker.NativeWorker.scenario_spec` on the first actor."""
+        return self._get([self.actors[0].scenario_spec.remote(job)], "opening a scenario run's env")[0]
+
+    def scenario_runs(
+        self, grid: dict[str, Any], tasks: Sequence[dict[str, Any]], on_done: Any = None
+    ) -> list[dict[str, Any]]:
+        """The (policy, scenario) runs ``tasks`` of a ``benchmark --scenarios`` grid (the
+        ``scenario_plan`` answer's, with their ``car_steps``), answers in task order. Scheduled
+        dynamically: longest first, each next task to the first actor that is free (``ray.wait``),
+        since the scenarios differ in length several-fold. ``on_done(car_steps)`` is called as
+        each run finishes (a progress bar)."""
+        deadline = time.monotonic() + self.timeout
+        order = sorted(range(len(tasks)), key=lambda i: -int(tasks[i]["car_steps"]))
+        ref = ray.put(grid)
+        answers: list[Any] = [None] * len(tasks)
+        running: dict[Any, tuple[int, Any]] = {}
+        free = list(self.actors)
+        what = f"{len(tasks)} scenario runs of {grid.get('seeds')} seeds"
+        while order or running:
+            while order and free:
+                i, a = order.pop(0), free.pop(0)
+                t = tasks[i]
+                running[a.scenario_run.remote(ref, t["policy"], t["scenario"])] = (i, a)
+            left = deadline - time.monotonic()
+            done, _ = ray.wait(list(running), num_returns=1, timeout=max(left, 0.0))
+            if not done:
+                for r in running:
+                    try:
+                        ray.cancel(r)
+                    except Exception:  # noqa: BLE001
+                        pass
+                raise HalfCarTimeoutError(
+                    f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)"
+                )
+            for r in done:
+                i, a = running.pop(r)
+                answers[i] = self._get([r], f"scenario {tasks[i]['scenario']!r}, policy {tasks[i]['policy']!r}")[0]
+                free.append(a)
+                if on_done is not None:
+                    on_done(int(tasks[i]["car_steps"]))
+        return answers
+
     def worker_threads(self) -> list[int]:
         """Per actor, its worker's evaluation threads (the CPUs Ray assigned it)."""
         return self._get([a.worker_threads.remote() for a in self.actors], "the workers' thread counts")

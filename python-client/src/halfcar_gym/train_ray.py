@@ -15,6 +15,12 @@ Every option but the Ray ones below is ``halfcar-train train``'s (``--preset``, 
 the folder gets ``ray.csv``: per evaluation call the wall seconds, the slowest actor's seconds,
 Ray's overhead and car-steps/s.
 
+``--scenarios NAME[:W],…`` (and ``--scenario-file``) trains on a weighted mix of scenarios as
+``halfcar-train train --scenarios`` does: each actor builds the run's scenario evaluator (the
+worker's ``scenario_evaluate``) and scores its chunk against the passive car re-run on the same
+roads, so the run is the in-process one to the bit; the champion's held-out scenario benchmark
+(``OUT/scenarios/``) runs in the driver.
+
 ``--address local`` runs without Ray: one local ``halfcar-train worker`` evaluates (the same
 path through the callback, one process).
 """
@@ -60,6 +66,17 @@ class LocalBackend:
         self.timings.append((time.perf_counter() - t0, s, len(genes) * roads))
         return v
 
+    def scenario_spec(self, job: dict[str, Any]) -> dict[str, Any]:
+        """The env spec and car-steps per individual of a ``--scenarios`` run."""
+        return self.worker.scenario_spec(job)
+
+    def scenario_evaluate(self, job: dict[str, Any], arch: str, genes: np.ndarray, seed: int) -> np.ndarray:
+        """As :meth:`halfcar_gym.distributed.RayBackend.scenario_evaluate`, on the one worker."""
+        t0 = time.perf_counter()
+        v, s = self.worker.scenario_evaluate(job, arch, genes, seed)
+        self.timings.append((time.perf_counter() - t0, s, len(genes)))
+        return v
+
     def close(self) -> None:
         """Stops the worker."""
         self.worker.close()
@@ -68,7 +85,9 @@ class LocalBackend:
 class Dispatch:
     """The generation evaluator the Rust trainer calls (``_native.train``'s ``evaluate``): the
     genes of a generation to ``backend.evaluate`` (Ray actors, or one local worker), each
-    individual's J̄ and Table 1 mean squares back, exact (raw little-endian float64 both ways)."""
+    individual's J̄ and Table 1 mean squares back, exact (raw little-endian float64 both ways).
+    A ``--scenarios`` run's calls (``{"scenario_training": …}`` in place of the config) go to
+    ``backend.scenario_evaluate``: the scenario score back, then six NaN."""
 
     def __init__(self, backend: Any) -> None:
         self.backend = backend
@@ -79,11 +98,19 @@ class Dispatch:
     def __call__(self, config_json: str, arch: str, roads: int, seed: int, individuals: int, genes: bytes) -> bytes:
         if config_json not in self._configs:
             cfg = json.loads(config_json)
-            self._configs[config_json] = (cfg, int(self.backend.spec(cfg)["max_episode_steps"]))
+            if "scenario_training" in cfg:
+                # steps: the car-steps of one individual (its timing entries count individuals)
+                steps = int(self.backend.scenario_spec(cfg["scenario_training"])["car_steps"])
+            else:
+                steps = int(self.backend.spec(cfg)["max_episode_steps"])
+            self._configs[config_json] = (cfg, steps)
         cfg, steps = self._configs[config_json]
         g = np.frombuffer(genes, dtype="<f8").reshape(individuals, -1)
         before = len(getattr(self.backend, "timings", []))
-        v = self.backend.evaluate(cfg, arch, roads, g, seed, episodes=True)
+        if "scenario_training" in cfg:
+            v = self.backend.scenario_evaluate(cfg["scenario_training"], arch, g, seed)
+        else:
+            v = self.backend.evaluate(cfg, arch, roads, g, seed, episodes=True)
         timings = getattr(self.backend, "timings", [])
         if len(timings) > before:
             wall, actor, cars = timings[-1]
@@ -164,7 +191,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.resume:
         args += ["--resume", a.resume]
     else:
-        args += ["--out", a.out or f"runs/ray-neuro-{a.preset}-seed{a.seed}"]
+        scn = "-scenarios" if any(x == "--scenarios" or x.startswith("--scenarios=") for x in rest) else ""
+        args += ["--out", a.out or f"runs/ray-neuro-{a.preset}{scn}-seed{a.seed}"]
     started_ray = False
     backend: Any = None
     try:

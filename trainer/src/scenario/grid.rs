@@ -80,15 +80,17 @@ pub struct ScenarioResults {
     pub threads: usize,
 }
 
-/// Runs the grid; `progress` advances by car-steps. Every (policy, scenario) pair is checked
-/// before any simulation (a preview policy on a road without look-ahead, an unknown policy).
-pub fn run_grid(grid: &ScenarioGrid, progress: Option<&ProgressBar>) -> Result<ScenarioResults> {
+/// The (policy, scenario) runs of a grid in [`ScenarioResults::runs`] order, every pair checked
+/// before any simulation (an empty grid, an unknown policy, a preview policy on a road without
+/// look-ahead: errors name the scenario and the policy). [`run_grid`] runs them on rayon; the
+/// Python package's Ray driver (`halfcar_gym.benchmark_ray --scenarios`) gets them from a worker
+/// (`scenario_plan`) and spreads them over its actors.
+pub fn tasks(grid: &ScenarioGrid) -> Result<Vec<(String, Scenario)>> {
     if grid.seeds == 0 || grid.scenarios.is_empty() {
         anyhow::bail!("the grid is empty: give at least one scenario and one seed");
     }
-    let policies = grid.policies_run();
     let mut tasks = Vec::new();
-    for p in &policies {
+    for p in &grid.policies_run() {
         for s in &grid.scenarios {
             let cfg = s.config(&grid.config)?;
             let (_, pc) = by_name(p, &cfg).map_err(|e| anyhow::anyhow!("scenario {:?}: policy {p:?}: {e}", s.name))?;
@@ -96,6 +98,13 @@ pub fn run_grid(grid: &ScenarioGrid, progress: Option<&ProgressBar>) -> Result<S
             tasks.push((p.clone(), s.clone()));
         }
     }
+    Ok(tasks)
+}
+
+/// Runs the grid; `progress` advances by car-steps. Every (policy, scenario) pair is checked
+/// before any simulation (a preview policy on a road without look-ahead, an unknown policy).
+pub fn run_grid(grid: &ScenarioGrid, progress: Option<&ProgressBar>) -> Result<ScenarioResults> {
+    let tasks = tasks(grid)?;
     let car_steps = grid.car_steps()?;
     if let Some(pb) = progress {
         pb.set_length(car_steps);

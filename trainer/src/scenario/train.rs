@@ -164,6 +164,38 @@ impl Evaluator for ScenarioEvaluator {
     }
 }
 
+/// The [`ScenarioEvaluator`] of a run: `scenarios` as the run spec holds them ([`to_toml`]),
+/// the passive car the all-zero network of the preset's architecture. What `halfcar-train train
+/// --scenarios` evaluates its generations with, and a `halfcar-train worker` its share of them
+/// (`scenario_evaluate`): the same evaluator on the same roads, so the same scores.
+pub fn evaluator(preset: &Preset, base: &Config, scenarios: &str) -> Result<ScenarioEvaluator> {
+    let scenarios = from_toml(scenarios)?;
+    let od = halfcar_env::batch::observation_channels(&preset.train_config(base)).0.len();
+    let req = preset.requirements(base);
+    let passive = preset.arch.policy(od, &vec![0.0; preset.arch.genes(od)], req, "passive");
+    ScenarioEvaluator::new(preset, base, &scenarios, passive)
+}
+
+/// The env spec of a scenario run's evaluator ([`ScenarioEvaluator`]'s `spec`: its first
+/// scenario's training env) without building the evaluator.
+pub fn spec(preset: &Preset, base: &Config, scenarios: &str) -> Result<EnvSpec> {
+    let scenarios = from_toml(scenarios)?;
+    let first = scenarios.first().ok_or_else(|| anyhow::anyhow!("--scenarios: no scenario"))?;
+    let cfg = training_config(preset, first, base)?;
+    Ok(halfcar_protocol::VecEnv::spec(&halfcar_env::BatchEnv::new(cfg, first.cars(preset.roads))?).clone())
+}
+
+/// Control steps × cars one individual drives per evaluation of a scenario run (every scenario
+/// of non-zero weight, its training episode on its roads): for throughput figures.
+pub fn car_steps_per_individual(preset: &Preset, base: &Config, scenarios: &str) -> Result<u64> {
+    let mut n = 0;
+    for sc in from_toml(scenarios)?.iter().filter(|s| s.weight != 0.0) {
+        let cfg = training_config(preset, sc, base)?;
+        n += cfg.sim.episode_steps() * sc.cars(preset.roads) as u64;
+    }
+    Ok(n)
+}
+
 /// One scenario's score of a car (see the module docs) from the metrics of [`PART_METRICS`] (its
 /// headline first) against the passive car's `p`, its ratio counted at least `floor`; `None` for
 /// a car that diverged.

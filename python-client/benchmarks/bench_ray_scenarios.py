@@ -12,8 +12,10 @@ spread (min–max) beside it.
 Benchmark: the in-process time is the ``halfcar-train benchmark`` process's wall time (start,
 planning, the runs, writing every file); the Ray time is ``benchmark_ray``'s planning, runs and
 writing (``halfcar_gym.benchmark_ray.run_scenarios``) on ``--actors`` actors of one CPU each,
-started once before the rounds (``ray.init`` and the actors' start-up are reported apart).
-Throughput = the grid's car-steps / that time. The grids' own run times (``results.md``'s wall
+started once before the rounds (``ray.init``, the actors' start-up and that of benchmark_ray's
+local worker, which plans and writes the grid, are reported apart). ``--niceness N`` sets
+``RAY_worker_niceness`` (Ray runs its actors at nice 15 by default, below the single-process
+command's 0: on a shared machine they then get less of the CPU). Throughput = the grid's car-steps / that time. The grids' own run times (``results.md``'s wall
 time, the runs alone) are reported too.
 
 Training: the seconds per generation are the differences of consecutive ``wall_s`` in
@@ -67,12 +69,14 @@ def rust_bench(tb: str, args: list[str], out: Path) -> tuple[float, float]:
     return wall, float(m.group(1)) if m else float("nan")
 
 
-def ray_bench(backend: object, grid: dict, out: Path) -> tuple[float, float, int]:
+def ray_bench(backend: object, writer: object, grid: dict, out: Path) -> tuple[float, float, int]:
     """Wall seconds of benchmark_ray's plan, runs and write; of its runs; the grid's car-steps."""
     from halfcar_gym import benchmark_ray
 
     t0 = time.perf_counter()
-    s = benchmark_ray.run_scenarios(lambda t, d: backend.scenario_runs(grid, t, d), grid, out, len(backend.actors))
+    n = len(backend.actors)  # type: ignore[attr-defined]
+    runs_on = lambda t, d: backend.scenario_runs(grid, t, d)  # type: ignore[attr-defined]  # noqa: E731
+    s = benchmark_ray.run_scenarios(runs_on, grid, out, n, writer=writer)
     return time.perf_counter() - t0, s["wall_s"], s["car_steps"]
 
 
@@ -87,6 +91,11 @@ def main() -> int:
     ap.add_argument("--actors", type=int, default=2)
     ap.add_argument("--cpus", type=int, default=os.cpu_count() or 2, help="CPUs of the local Ray cluster")
     ap.add_argument("--skip", choices=["benchmark", "train"], help="leave one of the two out")
+    ap.add_argument(
+        "--niceness",
+        type=int,
+        help="RAY_worker_niceness for the actors (Ray's default: 15, below the single-process command's 0)",
+    )
     ap.add_argument("--json", help="write the rows as JSON")
     a = ap.parse_args()
     import ray
@@ -95,17 +104,23 @@ def main() -> int:
     from halfcar_gym.distributed import RayBackend
     from halfcar_gym.scoring import effective_config
     from halfcar_gym import _native
+    from halfcar_gym._worker import NativeWorker
     from halfcar_gym.train_ray import Dispatch
 
     tb = find_train_binary()
     if tb is None:
         sys.exit("halfcar-train is not built (cargo build --release)")
     started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    load0 = f"{os.getloadavg()[0]:.1f}"
     temp = tempfile.mkdtemp(prefix="halfcar-ray-")
+    if a.niceness is not None:
+        os.environ["RAY_worker_niceness"] = str(a.niceness)
     t0 = time.perf_counter()
     ray.init(num_cpus=a.cpus, include_dashboard=False, log_to_driver=False, _temp_dir=temp)
     backend = RayBackend(a.actors, num_cpus=1)
     backend.worker_threads()  # every actor and its worker started
+    writer = NativeWorker()  # benchmark_ray's local worker (plans and writes the grid)
+    writer.worker_threads()
     startup = time.perf_counter() - t0
     rows: list[dict] = []
     bench_args = ["--scenarios", a.scenarios, "--policies", a.policies, "--seeds", str(a.seeds)]
@@ -123,7 +138,7 @@ def main() -> int:
                     w, g = rust_bench(tb, bench_args, Path(d) / f"rb{r}")
                     rw.append(w)
                     rg.append(g)
-                    w, g, steps = ray_bench(backend, grid, Path(d) / f"yb{r}")
+                    w, g, steps = ray_bench(backend, writer, grid, Path(d) / f"yb{r}")
                     yw.append(w)
                     yg.append(g)
                     print(f"benchmark round {r + 1}: in-process {rw[-1]:.2f} s, Ray {yw[-1]:.2f} s", file=sys.stderr)
@@ -178,13 +193,16 @@ def main() -> int:
                     }
                 )
     finally:
+        writer.close()
         backend.close()
         ray.shutdown()
         shutil.rmtree(temp, ignore_errors=True)
     print(
         f"\nMachine: {_cpu_model()}, {os.cpu_count()} CPUs; started {started}; Ray: {a.actors} actors × 1 CPU on a "
-        f"local cluster of {a.cpus} CPUs (ray.init + actors and workers started: {startup:.1f} s, once, not timed "
-        f"below); medians of {a.repeats} alternated rounds; --scenarios {a.scenarios}\n"
+        f"local cluster of {a.cpus} CPUs, RAY_worker_niceness {os.environ.get('RAY_worker_niceness', '15 (default)')} "
+        f"(ray.init + actors, their workers and the driver's worker started: {startup:.1f} s, once, not timed below); "
+        f"medians of {a.repeats} alternated rounds; --scenarios {a.scenarios}; load average before/after "
+        f"{load0} / {os.getloadavg()[0]:.1f}\n"
     )
     print("| command | car-steps | single process s | Ray s | single process M car-steps/s | Ray M car-steps/s "
           "| Ray / single process (median; rounds) |")

@@ -574,33 +574,29 @@ def test_the_scenario_grid_on_two_ray_actors_writes_the_cli_files(ray_cluster: o
 
 
 def test_the_long_scenario_runs_go_first_to_the_first_free_actor() -> None:
-    """The scheduler of RayBackend.scenario_runs on stand-in actors: longest first, each next
-    task to the actor that finished first, answers in task order."""
+    """The scheduler of RayBackend.scenario_runs on stand-in actors (a fast and a slow one, each
+    running its queue in order): longest first, each next task to the actor that frees a slot
+    first, answers in task order."""
     pytest.importorskip("ray")
     import halfcar_gym.distributed as d
 
+    steps = {"a": 100, "b": 400, "c": 200, "d": 300, "e": 50, "t1": 4, "t2": 3, "t3": 2, "t4": 1, "t5": 1}
+    tasks = [{"policy": "p", "scenario": k, "car_steps": v} for k, v in steps.items()]
+    clock = {"t": 0.0}
+
     class Ref:
-        def __init__(self, actor: "Actor", t: tuple[str, str]) -> None:
-            self.actor, self.t = actor, t
-
-    class Method:
-        def __init__(self, actor: "Actor") -> None:
-            self.actor = actor
-
-        def remote(self, grid: object, policy: str, scenario: str) -> Ref:
-            self.actor.got.append(scenario)
-            return Ref(self.actor, (policy, scenario))
+        def __init__(self, finish: float, scenarios: list[str]) -> None:
+            self.finish, self.scenarios = finish, scenarios
 
     class Actor:
         def __init__(self, speed: float) -> None:
-            self.speed, self.got = speed, []
-            self.scenario_run = Method(self)
+            self.speed, self.busy, self.got = speed, 0.0, []
+            self.scenario_run_many = self
 
-    fast, slow = Actor(10.0), Actor(1.0)
-    steps = {"a": 100, "b": 400, "c": 200, "d": 300}
-    tasks = [{"policy": "p", "scenario": k, "car_steps": v} for k, v in steps.items()]
-    clock = {"t": 0.0}
-    finish: dict[Ref, float] = {}
+        def remote(self, grid: object, pairs: list[tuple[str, str]]) -> Ref:
+            self.got.append("+".join(s for _, s in pairs))
+            self.busy = max(self.busy, clock["t"]) + sum(steps[s] for _, s in pairs) / self.speed
+            return Ref(self.busy, [s for _, s in pairs])
 
     class FakeRay:
         exceptions = d.ray.exceptions
@@ -611,28 +607,35 @@ def test_the_long_scenario_runs_go_first_to_the_first_free_actor() -> None:
 
         @staticmethod
         def wait(refs: list[Ref], num_returns: int, timeout: float) -> tuple[list[Ref], list[Ref]]:
-            for r in refs:
-                finish.setdefault(r, clock["t"] + steps[r.t[1]] / r.actor.speed)
-            first = min(refs, key=lambda r: finish[r])
-            clock["t"] = finish[first]
+            first = min(refs, key=lambda r: r.finish)
+            clock["t"] = first.finish
             return [first], [r for r in refs if r is not first]
 
         @staticmethod
-        def get(refs: list[Ref], timeout: float) -> list[dict]:
-            return [{"scenario": r.t[1]} for r in refs]
+        def get(refs: list[Ref], timeout: float) -> list[list[dict]]:
+            return [[{"scenario": x} for x in r.scenarios] for r in refs]
 
-    b = object.__new__(d.RayBackend)
-    b.actors, b.timeout = [fast, slow], 60.0
-    real = d.ray
-    d.ray = FakeRay  # type: ignore[assignment]
-    try:
-        out = b.scenario_runs({}, tasks)
-    finally:
-        d.ray = real
-    assert [o["scenario"] for o in out] == ["a", "b", "c", "d"]
-    # b (400) to the fast actor, d (300) to the slow one; the fast one is free first (t = 40)
-    # and gets c, then a: the slow one, busy until t = 300, gets nothing else
-    assert (fast.got, slow.got) == (["b", "c", "a"], ["d"])
+    def schedule(depth: int) -> tuple[list[str], list[str]]:
+        fast, slow = Actor(10.0), Actor(1.0)
+        b = object.__new__(d.RayBackend)
+        b.actors, b.timeout = [fast, slow], 60.0
+        clock["t"] = 0.0
+        real = d.ray
+        d.ray = FakeRay  # type: ignore[assignment]
+        try:
+            out = b.scenario_runs({}, tasks, depth=depth)
+        finally:
+            d.ray = real
+        assert [o["scenario"] for o in out] == list(steps)
+        return fast.got, slow.got
+
+    # one at a time: b (400) to the fast actor, d (300) to the slow one; the fast one is free
+    # first (t = 40) and gets c, then a, then e; the slow one, busy until t = 300, nothing else;
+    # the runs below 5 % of the longest (t1..t5) go last in 2 bundles (actors × depth)
+    assert schedule(1) == (["b", "c", "a", "e", "t1+t3+t5", "t2+t4"], ["d"])
+    # two queued per actor: b, c to the fast one and d, a to the slow one at once; the fast one
+    # frees a slot first (b done at t = 40) and gets e, then the 4 bundles of the short runs
+    assert schedule(2) == (["b", "c", "e", "t1+t5", "t2", "t3", "t4"], ["d", "a"])
 
 
 @pytest.mark.parametrize(

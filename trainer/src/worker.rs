@@ -146,6 +146,14 @@ struct GridRequest {
 }
 
 impl GridRequest {
+    /// What identifies the grid (every field).
+    fn key(&self) -> String {
+        format!(
+            "{}\n{:?}\n{:?}\n{:?}\n{}\n{}",
+            self.config, self.policies, self.scenarios, self.scenario_file, self.seeds, self.seed
+        )
+    }
+
     fn grid(&self) -> Result<ScenarioGrid> {
         let mut lib = Library::with_file(self.scenario_file.as_deref().map(std::path::Path::new))?;
         let items = if self.scenarios.is_empty() { vec!["all".to_string()] } else { self.scenarios.clone() };
@@ -217,6 +225,9 @@ const MAX_SCENARIO_EVALUATORS: usize = 2;
 pub struct Worker {
     evaluators: Vec<(String, usize, LocalEvaluator)>,
     scenario_evaluators: Vec<(String, ScenarioEvaluator)>,
+    /// The last scenario grid read (parsing the library checks every scenario's road, a few
+    /// ms: more than a short event's run, and a grid's runs all name the same grid).
+    grid: Option<(String, ScenarioGrid)>,
 }
 
 fn preset_of(v: &serde_json::Value) -> Result<Preset> {
@@ -296,6 +307,18 @@ impl Worker {
             }
         };
         Ok(&mut self.scenario_evaluators[i].1)
+    }
+
+    fn scenario_grid(&mut self, g: &GridRequest) -> Result<ScenarioGrid> {
+        let key = g.key();
+        match &self.grid {
+            Some((k, grid)) if *k == key => Ok(grid.clone()),
+            _ => {
+                let grid = g.grid()?;
+                self.grid = Some((key, grid.clone()));
+                Ok(grid)
+            }
+        }
     }
 
     fn try_handle(&mut self, request: &[u8]) -> Result<Vec<u8>> {
@@ -392,7 +415,7 @@ impl Worker {
                 Ok(answer(json, &[]))
             }
             Request::ScenarioRun { grid, policy, scenario } => {
-                let g = grid.grid()?;
+                let g = self.scenario_grid(&grid)?;
                 let sc = g
                     .scenarios
                     .iter()

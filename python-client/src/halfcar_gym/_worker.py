@@ -326,6 +326,11 @@ class NativeWorker:
         reply, values = self._retry(lambda w: w.call(head))
         return {**reply, "values": values}
 
+    def scenario_run_many(self, grid: dict[str, Any], pairs: Sequence[Sequence[str]]) -> list[dict[str, Any]]:
+        """:meth:`scenario_run` of each ``(policy, scenario)`` of ``pairs``, in order (a bundle of
+        short runs in one Ray call)."""
+        return [self.scenario_run(grid, p, s) for p, s in pairs]
+
     def scenario_write(self, head: dict[str, Any], values: np.ndarray) -> dict[str, Any]:
         """``scenario::grid::write_outputs`` of a grid's collected runs; answers ``suite`` (the
         suite score's lines as ``halfcar-train benchmark --scenarios`` prints them) and ``rows``."""

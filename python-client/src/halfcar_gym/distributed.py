@@ -44,6 +44,11 @@ except ImportError as e:  # pragma: no cover - exercised without the extra
     raise ImportError("halfcar_gym.distributed needs Ray: pip install 'halfcar-gym[ray]'") from e
 
 
+#: a scenario run shorter than this fraction of the grid's longest (in car-steps) is bundled with
+#: others into one Ray call (:meth:`RayBackend.scenario_runs`)
+TINY_RUN = 0.05
+
+
 class RayBackend:
     """Evaluation on ``actors`` Ray actors (see the module docs).
 
@@ -167,25 +172,35 @@ class RayBackend:
         return self._get([self.actors[0].scenario_spec.remote(job)], "opening a scenario run's env")[0]
 
     def scenario_runs(
-        self, grid: dict[str, Any], tasks: Sequence[dict[str, Any]], on_done: Any = None
+        self, grid: dict[str, Any], tasks: Sequence[dict[str, Any]], on_done: Any = None, depth: int = 2
     ) -> list[dict[str, Any]]:
         """The (policy, scenario) runs ``tasks`` of a ``benchmark --scenarios`` grid (the
-        ``scenario_plan`` answer's, with their ``car_steps``), answers in task order. Scheduled
-        dynamically: longest first, each next task to the first actor that is free (``ray.wait``),
-        since the scenarios differ in length several-fold. ``on_done(car_steps)`` is called as
+        ``scenario_plan`` answer's, with their ``car_steps``), answers in task order.
+
+        Scheduled dynamically, since the scenarios differ in length several-fold: longest first,
+        each next one to the first actor with a free slot (``ray.wait``). Each actor has ``depth``
+        calls queued (default 2), so that it starts its next run as soon as one ends instead of
+        waiting for the driver's round trip. Runs below :data:`TINY_RUN` of the longest's
+        car-steps (the events: one car) take less than Ray's latency and go in
+        ``len(actors) × depth`` bundles, one call each, last. ``on_done(car_steps)`` is called as
         each run finishes (a progress bar)."""
         deadline = time.monotonic() + self.timeout
         order = sorted(range(len(tasks)), key=lambda i: -int(tasks[i]["car_steps"]))
+        longest = int(tasks[order[0]]["car_steps"]) if order else 0
+        big = [[i] for i in order if int(tasks[i]["car_steps"]) >= TINY_RUN * longest]
+        small = [i for i in order if int(tasks[i]["car_steps"]) < TINY_RUN * longest]
+        nb = min(len(small), len(self.actors) * max(depth, 1))
+        bundles = big + [small[k::nb] for k in range(nb)]
         ref = ray.put(grid)
         answers: list[Any] = [None] * len(tasks)
-        running: dict[Any, tuple[int, Any]] = {}
-        free = list(self.actors)
+        running: dict[Any, tuple[list[int], Any]] = {}
+        free = [a for _ in range(max(depth, 1)) for a in self.actors]
         what = f"{len(tasks)} scenario runs of {grid.get('seeds')} seeds"
-        while order or running:
-            while order and free:
-                i, a = order.pop(0), free.pop(0)
-                t = tasks[i]
-                running[a.scenario_run.remote(ref, t["policy"], t["scenario"])] = (i, a)
+        while bundles or running:
+            while bundles and free:
+                b, a = bundles.pop(0), free.pop(0)
+                pairs = [(tasks[i]["policy"], tasks[i]["scenario"]) for i in b]
+                running[a.scenario_run_many.remote(ref, pairs)] = (b, a)
             left = deadline - time.monotonic()
             done, _ = ray.wait(list(running), num_returns=1, timeout=max(left, 0.0))
             if not done:
@@ -198,11 +213,13 @@ class RayBackend:
                     f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)"
                 )
             for r in done:
-                i, a = running.pop(r)
-                answers[i] = self._get([r], f"scenario {tasks[i]['scenario']!r}, policy {tasks[i]['policy']!r}")[0]
+                b, a = running.pop(r)
+                names = ", ".join(f"scenario {tasks[i]['scenario']!r} policy {tasks[i]['policy']!r}" for i in b)
+                for i, ans in zip(b, self._get([r], names)[0]):
+                    answers[i] = ans
+                    if on_done is not None:
+                        on_done(int(tasks[i]["car_steps"]))
                 free.append(a)
-                if on_done is not None:
-                    on_done(int(tasks[i]["car_steps"]))
         return answers
 
     def worker_threads(self) -> list[int]:

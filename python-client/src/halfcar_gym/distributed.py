@@ -44,6 +44,11 @@ except ImportError as e:  # pragma: no cover - exercised without the extra
     raise ImportError("halfcar_gym.distributed needs Ray: pip install 'halfcar-gym[ray]'") from e
 
 
+#: a scenario run shorter than this fraction of the grid's longest (in car-steps) is bundled with
+#: others into one Ray call (:meth:`RayBackend.scenario_runs`)
+TINY_RUN = 0.05
+
+
 class RayBackend:
     """Evaluation on ``actors`` Ray actors (see the module docs).
 
@@ -145,6 +150,77 @@ class RayBackend:
             for i, (p, r, v) in enumerate(tasks)
         ]
         return self._get(refs, f"{len(tasks)} benchmark cells of {seeds} cars")
+
+    def scenario_evaluate(self, job: dict[str, Any], arch: str, genes: np.ndarray, seed: int) -> np.ndarray:
+        """The scenario score of each row of ``genes`` for a ``train --scenarios`` run ``job``
+        (:meth:`halfcar_gym._worker.NativeWorker.scenario_evaluate`), shape ``(n, 7)``, the
+        generation cut into one chunk per actor. Each actor re-runs the passive car on the same
+        roads, so a chunk's ratios and penalties (and its scores) are the whole generation's."""
+        t0 = time.perf_counter()
+        genes = np.asarray(genes, dtype=np.float64)
+        chunks = [c for c in np.array_split(np.arange(len(genes)), len(self.actors)) if len(c)]
+        refs = []
+        for a, c in zip(self.actors, chunks):
+            cols, parts = pack_genes(genes[c])
+            refs.append(a.scenario_evaluate_packed.remote(job, arch, int(seed), cols, *parts))
+        parts = self._get(refs, f"a scenario generation of {len(genes)} individuals (roads from seed {seed})")
+        self.timings.append((time.perf_counter() - t0, max(s for _, s in parts), len(genes)))
+        return np.concatenate([v for v, _ in parts])
+
+    def scenario_spec(self, job: dict[str, Any]) -> dict[str, Any]:
+        """:meth:`halfcar_gym._worker.NativeWorker.scenario_spec` on the first actor."""
+        return self._get([self.actors[0].scenario_spec.remote(job)], "opening a scenario run's env")[0]
+
+    def scenario_runs(
+        self, grid: dict[str, Any], tasks: Sequence[dict[str, Any]], on_done: Any = None, depth: int = 2
+    ) -> list[dict[str, Any]]:
+        """The (policy, scenario) runs ``tasks`` of a ``benchmark --scenarios`` grid (the
+        ``scenario_plan`` answer's, with their ``car_steps``), answers in task order.
+
+        Scheduled dynamically, since the scenarios differ in length several-fold: longest first,
+        each next one to the first actor with a free slot (``ray.wait``). Each actor has ``depth``
+        calls queued (default 2), so that it starts its next run as soon as one ends instead of
+        waiting for the driver's round trip. Runs below :data:`TINY_RUN` of the longest's
+        car-steps (the events: one car) take less than Ray's latency and go in
+        ``len(actors) × depth`` bundles, one call each, last. ``on_done(car_steps)`` is called as
+        each run finishes (a progress bar)."""
+        deadline = time.monotonic() + self.timeout
+        order = sorted(range(len(tasks)), key=lambda i: -int(tasks[i]["car_steps"]))
+        longest = int(tasks[order[0]]["car_steps"]) if order else 0
+        big = [[i] for i in order if int(tasks[i]["car_steps"]) >= TINY_RUN * longest]
+        small = [i for i in order if int(tasks[i]["car_steps"]) < TINY_RUN * longest]
+        nb = min(len(small), len(self.actors) * max(depth, 1))
+        bundles = big + [small[k::nb] for k in range(nb)]
+        ref = ray.put(grid)
+        answers: list[Any] = [None] * len(tasks)
+        running: dict[Any, tuple[list[int], Any]] = {}
+        free = [a for _ in range(max(depth, 1)) for a in self.actors]
+        what = f"{len(tasks)} scenario runs of {grid.get('seeds')} seeds"
+        while bundles or running:
+            while bundles and free:
+                b, a = bundles.pop(0), free.pop(0)
+                pairs = [(tasks[i]["policy"], tasks[i]["scenario"]) for i in b]
+                running[a.scenario_run_many.remote(ref, pairs)] = (b, a)
+            left = deadline - time.monotonic()
+            done, _ = ray.wait(list(running), num_returns=1, timeout=max(left, 0.0))
+            if not done:
+                for r in running:
+                    try:
+                        ray.cancel(r)
+                    except Exception:  # noqa: BLE001
+                        pass
+                raise HalfCarTimeoutError(
+                    f"the Ray actors did not finish {what} within {self.timeout} s (RayBackend timeout)"
+                )
+            for r in done:
+                b, a = running.pop(r)
+                names = ", ".join(f"scenario {tasks[i]['scenario']!r} policy {tasks[i]['policy']!r}" for i in b)
+                for i, ans in zip(b, self._get([r], names)[0]):
+                    answers[i] = ans
+                    if on_done is not None:
+                        on_done(int(tasks[i]["car_steps"]))
+                free.append(a)
+        return answers
 
     def worker_threads(self) -> list[int]:
         """Per actor, its worker's evaluation threads (the CPUs Ray assigned it)."""

@@ -118,14 +118,6 @@ def scenario_grid(
     }
 
 
-class _NoProgress:
-    def __call__(self, k: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
 def run_scenarios(
     runs_on: Any,
     grid: dict[str, Any],
@@ -145,7 +137,7 @@ def run_scenarios(
     try:
         plan = w.scenario_plan(grid)
         tasks = plan["tasks"]
-        bar: Any = _Progress(int(plan["car_steps"]), True) if progress else _NoProgress()
+        bar = _Progress(int(plan["car_steps"]), progress)
         t0 = time.perf_counter()
         try:
             answers = runs_on(tasks, bar)

@@ -283,6 +283,7 @@ class _Progress:
         self.done = 0
         self.total = total
         self.last = -1
+        self.enabled = enabled
         if not enabled:
             return
         try:
@@ -296,7 +297,7 @@ class _Progress:
         self.done += k
         if self.bar is not None:
             self.bar.update(k)
-        elif self.last >= 0 or self.total > 0:
+        elif self.enabled and self.total > 0:
             pct = int(100 * self.done / max(self.total, 1))
             if pct // 10 != self.last // 10:
                 self.last = pct

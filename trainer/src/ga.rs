@@ -72,7 +72,7 @@ impl Rng {
 
     /// Standard normal by `rand_distr`'s ziggurat (one `u64` almost always): the evolution
     /// strategies' samples, a whole generation's on the thread the evaluation waits for
-    /// (Box–Muller's `ln`, `sqrt` and `cos` were 5 % of the main job's wall time).
+    /// (Box–Muller's `ln`, `sqrt` and `cos` were 3 % of the main job's CPU samples, `perf`).
     pub fn standard_normal(&mut self) -> f64 {
         rand_distr::Distribution::sample(&rand_distr::StandardNormal, self)
     }

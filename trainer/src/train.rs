@@ -40,8 +40,8 @@
 //! [`CHECKPOINT_INTERVAL_S`] or more after the last write, and at the end. A killed process
 //! (even `kill -9`) loses at most that much work, and `--resume` redoes it bit for bit: a
 //! generation depends only on the checkpointed state. (Both files hold the whole log, so
-//! writing them every generation grew with the square of the generations: 9 % of the main job's
-//! 1600 generations, on the thread the evaluation waits for.) The checkpoint is also fsynced
+//! writing them every generation grew with the square of the generations: 3.5 % of the CPU
+//! samples of the main job's 1600 generations, on the thread the evaluation waits for.) The checkpoint is also fsynced
 //! (against power loss) at most once per [`FSYNC_INTERVAL_S`] and at the end: an fsync costs
 //! ≈ 20 ms here, a third of the paper preset's whole run if done every generation.
 
@@ -281,7 +281,7 @@ fn run_ga(
         ck.log.push(row.clone());
         done += 1;
         // both files hold the whole log, so writing them every generation cost O(generations²):
-        // 9 % of the main job's 1600 short generations, on the thread the workers wait for
+        // 3.5 % of the main job's CPU samples (perf), on the thread the workers wait for
         let last = ck.champion.is_some() || opts.stop_after == Some(done);
         if last || last_save.is_none_or(|t| t.elapsed().as_secs_f64() >= CHECKPOINT_INTERVAL_S) {
             last_save = Some(Instant::now());

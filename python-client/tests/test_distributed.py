@@ -219,11 +219,10 @@ def test_rust_policy_runs_in_python_with_its_heldout_j(rust_run: Path) -> None:
         env.close()
 
 
-def test_a_killed_driver_resumes_to_the_same_run(tmp_path: Path) -> None:
-    """SIGKILL the driver as soon as its first checkpoint is written, then `--resume`: the log
-    and the champion of the uninterrupted Rust run (the checkpoint is the Rust trainer's)."""
-    args = ["--generations", "12", "--population", "8", "--roads", "4", "--train-duration", "1.0", *SETS]
-    args += ["--no-report", "-q"]
+def killed_then_resumed(tmp_path: Path, args: list[str]) -> int:
+    """``halfcar-train train ARGS`` uninterrupted, then ``train_ray ARGS`` SIGKILLed as soon as its
+    first checkpoint is written and continued with ``--resume``: asserts the resumed run's log and
+    champion are the uninterrupted run's; returns the generations the killed run's log held."""
     rust = tmp_path / "rust"
     subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
     out = tmp_path / "py"
@@ -239,11 +238,19 @@ def test_a_killed_driver_resumes_to_the_same_run(tmp_path: Path) -> None:
     p.wait(timeout=30)
     assert not (out / "policy.bin").exists(), "the run finished before the kill: lengthen it"
     done = len((out / "log.csv").read_text().splitlines()) - 1
-    assert 1 <= done < 12
     r = train_ray(["--resume", str(out)])
     assert r.returncode == 0, r.stderr
     assert log_without_wall(out / "log.csv") == log_without_wall(rust / "log.csv")
     same_policy(Policy.load(rust), Policy.load(out))
+    return done
+
+
+def test_a_killed_driver_resumes_to_the_same_run(tmp_path: Path) -> None:
+    """SIGKILL the driver as soon as its first checkpoint is written, then `--resume`: the log
+    and the champion of the uninterrupted Rust run (the checkpoint is the Rust trainer's)."""
+    args = ["--generations", "12", "--population", "8", "--roads", "4", "--train-duration", "1.0", *SETS]
+    done = killed_then_resumed(tmp_path, [*args, "--no-report", "-q"])
+    assert 1 <= done < 12
 
 
 def test_ctrl_c_stops_the_driver(tmp_path: Path) -> None:
@@ -698,21 +705,4 @@ def test_a_killed_scenario_driver_resumes_to_the_same_run(tmp_path: Path) -> Non
     Rust run's log and champion."""
     args = [("20" if a == "3" else a) for a in SCN_RUN]  # 20 generations
     assert args[args.index("--generations") + 1] == "20"
-    rust = tmp_path / "rust"
-    subprocess.run([train_bin(), "train", *args, "--out", str(rust)], check=True, capture_output=True, timeout=600)
-    out = tmp_path / "py"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "halfcar_gym.train_ray", "--address", "local", *args, "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 300
-    while not (out / "checkpoint.bin").exists() and p.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.005)
-    p.kill()
-    p.wait(timeout=30)
-    assert not (out / "policy.bin").exists(), "the run finished before the kill: lengthen it"
-    r = train_ray(["--resume", str(out)])
-    assert r.returncode == 0, r.stderr
-    assert log_without_wall(out / "log.csv") == log_without_wall(rust / "log.csv")
-    same_policy(Policy.load(rust), Policy.load(out))
+    killed_then_resumed(tmp_path, args)

@@ -223,7 +223,7 @@ const MAX_SCENARIO_EVALUATORS: usize = 2;
 /// The state of a worker: evaluators (with their batches) kept between requests.
 #[derive(Default)]
 pub struct Worker {
-    evaluators: Vec<(String, usize, LocalEvaluator)>,
+    evaluators: Vec<(String, LocalEvaluator)>,
     scenario_evaluators: Vec<(String, ScenarioEvaluator)>,
     /// The last scenario grid read (parsing the library checks every scenario's road, a few
     /// ms: more than a short event's run, and a grid's runs all name the same grid).
@@ -246,6 +246,39 @@ fn answer(json: serde_json::Value, values: &[f64]) -> Vec<u8> {
         out.extend_from_slice(&v.to_le_bytes());
     }
     out
+}
+
+/// The entry of `cache` under `key`, made by `make` when it is not there; the oldest entry makes
+/// room once `cache` holds `max`.
+fn cached<T>(
+    cache: &mut Vec<(String, T)>,
+    key: String,
+    max: usize,
+    make: impl FnOnce() -> Result<T>,
+) -> Result<&mut T> {
+    let i = match cache.iter().position(|(k, _)| *k == key) {
+        Some(i) => i,
+        None => {
+            let v = make()?;
+            if cache.len() >= max {
+                cache.remove(0);
+            }
+            cache.push((key, v));
+            cache.len() - 1
+        }
+    };
+    Ok(&mut cache[i].1)
+}
+
+/// The request's `individuals` rows of `genes` f64 each.
+fn gene_rows(bytes: &[u8], individuals: usize, genes: usize, what: &str) -> Result<Vec<Vec<f64>>> {
+    let flat = f64s(bytes, individuals * genes, what)?;
+    Ok(flat.chunks(genes.max(1)).map(<[f64]>::to_vec).collect())
+}
+
+/// The grid's scenario `name` (`what` names the request's item in the error).
+fn grid_scenario<'a>(g: &'a ScenarioGrid, name: &str, what: &str) -> Result<&'a scenario::Scenario> {
+    g.scenarios.iter().find(|s| s.name == name).with_context(|| format!("{what} {name:?} is not one of the grid's"))
 }
 
 fn f64s(bytes: &[u8], want: usize, what: &str) -> Result<Vec<f64>> {
@@ -273,19 +306,9 @@ impl Worker {
     }
 
     fn evaluator(&mut self, config: &serde_json::Value, roads: usize) -> Result<&mut LocalEvaluator> {
-        let key = config.to_string();
-        let i = match self.evaluators.iter().position(|(k, r, _)| *k == key && *r == roads) {
-            Some(i) => i,
-            None => {
-                let ev = LocalEvaluator::new(&config_of(config)?, roads)?;
-                if self.evaluators.len() >= MAX_EVALUATORS {
-                    self.evaluators.remove(0);
-                }
-                self.evaluators.push((key, roads, ev));
-                self.evaluators.len() - 1
-            }
-        };
-        Ok(&mut self.evaluators[i].2)
+        cached(&mut self.evaluators, format!("{config}\n{roads}"), MAX_EVALUATORS, || {
+            LocalEvaluator::new(&config_of(config)?, roads)
+        })
     }
 
     fn scenario_evaluator(
@@ -295,18 +318,9 @@ impl Worker {
         preset: &serde_json::Value,
     ) -> Result<&mut ScenarioEvaluator> {
         let key = format!("{config}\n{preset}\n{scenarios}");
-        let i = match self.scenario_evaluators.iter().position(|(k, _)| *k == key) {
-            Some(i) => i,
-            None => {
-                let ev = scenario::train::evaluator(&preset_of(preset)?, &config_of(config)?, scenarios)?;
-                if self.scenario_evaluators.len() >= MAX_SCENARIO_EVALUATORS {
-                    self.scenario_evaluators.remove(0);
-                }
-                self.scenario_evaluators.push((key, ev));
-                self.scenario_evaluators.len() - 1
-            }
-        };
-        Ok(&mut self.scenario_evaluators[i].1)
+        cached(&mut self.scenario_evaluators, key, MAX_SCENARIO_EVALUATORS, || {
+            scenario::train::evaluator(&preset_of(preset)?, &config_of(config)?, scenarios)
+        })
     }
 
     fn scenario_grid(&mut self, g: &GridRequest) -> Result<ScenarioGrid> {
@@ -341,9 +355,7 @@ impl Worker {
                 let cfg = config_of(&config)?;
                 let req = Requirements { observation: Some(cfg.observation), mode: Some(cfg.control.mode) };
                 let ev = self.evaluator(&config, roads)?;
-                let ng = arch.genes(ev.spec().obs_dim);
-                let flat = f64s(rest, individuals * ng, "evaluate")?;
-                let genes: Vec<Vec<f64>> = flat.chunks(ng.max(1)).map(<[f64]>::to_vec).collect();
+                let genes = gene_rows(rest, individuals, arch.genes(ev.spec().obs_dim), "evaluate")?;
                 let eps = evaluate_genes(ev, &arch, &genes, req, "worker", seed)?;
                 let values: Vec<f64> = if episodes {
                     eps.iter().flat_map(|e| std::iter::once(e.j).chain(e.ms)).collect()
@@ -389,9 +401,7 @@ impl Worker {
                 anyhow::ensure!(arch == p.arch, "arch {} is not the preset's ({})", arch.spec(), p.arch.spec());
                 let req = p.requirements(&config_of(&config)?);
                 let ev = self.scenario_evaluator(&config, &scenarios, &preset)?;
-                let ng = arch.genes(ev.spec().obs_dim);
-                let flat = f64s(rest, individuals * ng, "scenario_evaluate")?;
-                let genes: Vec<Vec<f64>> = flat.chunks(ng.max(1)).map(<[f64]>::to_vec).collect();
+                let genes = gene_rows(rest, individuals, arch.genes(ev.spec().obs_dim), "scenario_evaluate")?;
                 // the preset's name, as `train` names its networks (evaluate_with_fitness)
                 let eps = evaluate_genes(ev, &arch, &genes, req, &p.name, seed)?;
                 let values: Vec<f64> = eps.iter().flat_map(|e| std::iter::once(e.j).chain(e.ms)).collect();
@@ -404,7 +414,7 @@ impl Worker {
                 Ok(answer(serde_json::json!({"ok": true, "spec": spec, "car_steps": car_steps}), &[]))
             }
             Request::ScenarioPlan { grid } => {
-                let g = grid.grid()?;
+                let g = self.scenario_grid(&grid)?;
                 let mut tasks = Vec::new();
                 for (p, s) in scenario::grid::tasks(&g)? {
                     let steps = s.config(&g.config)?.sim.episode_steps() * s.cars(g.seeds) as u64;
@@ -416,11 +426,7 @@ impl Worker {
             }
             Request::ScenarioRun { grid, policy, scenario } => {
                 let g = self.scenario_grid(&grid)?;
-                let sc = g
-                    .scenarios
-                    .iter()
-                    .find(|s| s.name == scenario)
-                    .with_context(|| format!("scenario {scenario:?} is not one of the grid's"))?;
+                let sc = grid_scenario(&g, &scenario, "scenario")?;
                 anyhow::ensure!(g.seeds >= 1, "seeds = 0 is out of range: at least 1");
                 let run = scenario::run(&policy, sc, &g.config, g.seeds, g.seed, &mut |_| {})?;
                 let json = serde_json::json!({"ok": true, "description": run.description, "mode": run.mode,
@@ -430,15 +436,11 @@ impl Worker {
                 Ok(answer(json, &values))
             }
             Request::ScenarioWrite { grid, runs, wall_seconds, threads, out } => {
-                let g = grid.grid()?;
+                let g = self.scenario_grid(&grid)?;
                 let mut want = 0;
                 let mut shapes = Vec::with_capacity(runs.len());
                 for r in &runs {
-                    let sc = g
-                        .scenarios
-                        .iter()
-                        .find(|s| s.name == r.scenario)
-                        .with_context(|| format!("run of scenario {:?}: not one of the grid's", r.scenario))?;
+                    let sc = grid_scenario(&g, &r.scenario, "run of scenario")?;
                     let cars = sc.cars(g.seeds);
                     shapes.push(cars);
                     want += cars * (r.names.len() + usize::from(r.settling));

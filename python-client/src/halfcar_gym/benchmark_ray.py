@@ -218,16 +218,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             finally:
                 w.close()
         else:
-            import ray
+            from .distributed import RayBackend, init_ray
 
-            from .distributed import RayBackend
-
-            try:
-                ray.init(address=a.address, log_to_driver=False)
-            except ConnectionError:
-                if a.address != "auto":
-                    raise
-                ray.init(log_to_driver=False)
+            init_ray(a.address)
             started_ray = True
             backend = RayBackend(a.actors, timeout=a.timeout)
             try:
@@ -260,17 +253,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _init_ray(address: str) -> None:
-    import ray
-
-    try:
-        ray.init(address=address, log_to_driver=False)
-    except ConnectionError:
-        if address != "auto":
-            raise
-        ray.init(log_to_driver=False)  # no cluster running: a local one on this machine
-
-
 def _main_scenarios(a: argparse.Namespace) -> int:
     """``--scenarios``: the grid of ``halfcar-train benchmark --scenarios`` (see the module docs)."""
     started_ray = False
@@ -294,9 +276,9 @@ def _main_scenarios(a: argparse.Namespace) -> int:
 
                 s = run_scenarios(runs_on, grid, a.out, 1, writer=w, progress=not a.quiet)
             else:
-                from .distributed import RayBackend
+                from .distributed import RayBackend, init_ray
 
-                _init_ray(a.address)
+                init_ray(a.address)
                 started_ray = True
                 backend = RayBackend(a.actors, timeout=a.timeout)
                 try:

@@ -49,6 +49,16 @@ except ImportError as e:  # pragma: no cover - exercised without the extra
 TINY_RUN = 0.05
 
 
+def init_ray(address: str) -> None:
+    """``ray.init(address)``; with ``auto`` and no cluster running, a new local one on this machine."""
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except ConnectionError:
+        if address != "auto":
+            raise
+        ray.init(log_to_driver=False)
+
+
 class RayBackend:
     """Evaluation on ``actors`` Ray actors (see the module docs).
 

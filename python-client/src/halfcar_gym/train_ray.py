@@ -199,16 +199,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if a.address == "local":
             backend = LocalBackend(train_binary=a.train_binary, timeout=a.timeout)
         else:
-            import ray
+            from .distributed import RayBackend, init_ray
 
-            from .distributed import RayBackend
-
-            try:
-                ray.init(address=a.address, log_to_driver=False)
-            except ConnectionError:
-                if a.address != "auto":
-                    raise
-                ray.init(log_to_driver=False)  # no cluster running: a local one on this machine
+            init_ray(a.address)
             started_ray = True
             backend = RayBackend(a.actors, timeout=a.timeout, num_cpus=a.cpus_per_actor, train_binary=a.train_binary)
         return train(args, backend)

@@ -71,7 +71,7 @@ use crate::rng;
 use crate::road::{history_len, rear_delay_steps, rng_start, start, Course, RoadFilter};
 use crate::team::Team;
 use halfcar_protocol::{
-    check_actions_finite, check_step_buffers, CarState, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv,
+    check_actions_finite, check_step_buffers_with, CarState, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv,
 };
 use nalgebra::DMatrix;
 use rayon::prelude::*;
@@ -837,7 +837,25 @@ impl BatchEnv {
         stream_of: &dyn Fn(usize) -> u64,
         obs: &mut [f32],
     ) -> Result<(), EnvError> {
-        with_batch!(&mut self.inner, b => b.reset_streams(seed, stream_of, obs))
+        with_batch!(&mut self.inner, b => b.reset_streams(ObsLayout::Rows, seed, stream_of, obs))
+    }
+
+    /// [`BatchEnv::reset_streams`] with the observations in `layout` (of
+    /// [`obs_len`]`(layout, num_envs, obs_dim)` values).
+    pub fn reset_streams_in(
+        &mut self,
+        layout: ObsLayout,
+        seed: u64,
+        stream_of: &dyn Fn(usize) -> u64,
+        obs: &mut [f32],
+    ) -> Result<(), EnvError> {
+        with_batch!(&mut self.inner, b => b.reset_streams(layout, seed, stream_of, obs))
+    }
+
+    /// [`VecEnv::step`] with the observations in `layout` (the same values: only where they go
+    /// differs).
+    pub fn step_in(&mut self, layout: ObsLayout, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
+        with_batch!(&mut self.inner, b => b.step(layout, actions, out))
     }
 }
 
@@ -948,12 +966,16 @@ impl<R: Lanes> Batch<R> {
         self.spec.num_envs
     }
 
-    fn reset_streams(&mut self, seed: u64, stream_of: &dyn Fn(usize) -> u64, obs: &mut [f32]) -> Result<(), EnvError> {
+    fn reset_streams(
+        &mut self,
+        layout: ObsLayout,
+        seed: u64,
+        stream_of: &dyn Fn(usize) -> u64,
+        obs: &mut [f32],
+    ) -> Result<(), EnvError> {
         let n = self.num_cars();
         let od = self.spec.obs_dim;
-        if obs.len() != n * od {
-            return Err(EnvError::WrongLength { what: "obs", expected: n * od, got: obs.len() });
-        }
+        self.check_layout(layout, obs.len())?;
         self.pos = 0;
         let k = self.d.kernel;
         let mut block: ObsBlock = [[0.0; LANES]; 12];
@@ -968,15 +990,8 @@ impl<R: Lanes> Batch<R> {
             }
             let base = ti * LANES;
             let real = n.saturating_sub(base).min(LANES);
-            write_obs(
-                t,
-                real,
-                self.config.observation,
-                &self.d,
-                0,
-                &mut obs[base * od..(base + real) * od],
-                &mut block,
-            );
+            let region = obs_region(layout, &mut obs[base * od..], real, od);
+            write_obs(t, real, self.config.observation, &self.d, 0, layout, region, &mut block);
         }
         self.is_reset = true;
         Ok(())
@@ -1036,23 +1051,27 @@ fn sensors<R: Real>(t: &Tile<R>, l: usize, p: &Plant<R>) -> [R; 9] {
 /// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road
 /// horizon is in history slot `newest`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn write_obs<R: Real>(
     t: &Tile<R>,
     real: usize,
     preset: ObservationPreset,
     d: &Derived<R>,
     newest: usize,
+    layout: ObsLayout,
     out: &mut [f32],
     block: &mut ObsBlock,
 ) {
     let (k, inv) = (&d.kernel, &d.inv_scales[..]);
     let p = &k.plant;
     let od = inv.len();
-    assert!(real <= LANES && out.len() == real * od);
+    assert!(real <= LANES && out.len() == obs_region_len(layout, real, od));
+    assert!(layout == ObsLayout::Rows || preset.has_lane_blocks(), "lane blocks of {preset:?}");
     let x = &t.x;
     match preset {
         ObservationPreset::Paper => {
-            for (l, o) in out.iter_mut().enumerate() {
+            // one channel: a row per car and a block of lanes are the same order
+            for (l, o) in out[..real].iter_mut().enumerate() {
                 *o = (t.acc_b[l] * inv[0]).narrow();
             }
         }
@@ -1065,7 +1084,7 @@ fn write_obs<R: Real>(
                     block[i][l] = (v[i] * inv[i]).narrow();
                 }
             }
-            transpose_rows(block, real, out);
+            put_obs(layout, block, real, out);
         }
         ObservationPreset::Full => {
             let inv: &[R; 12] = inv.try_into().expect("12 state channels");
@@ -1076,7 +1095,7 @@ fn write_obs<R: Real>(
                 block[10][l] = (t.qf[l] * inv[10]).narrow();
                 block[11][l] = (t.qr[l] * inv[11]).narrow();
             }
-            transpose_rows(block, real, out);
+            put_obs(layout, block, real, out);
         }
         ObservationPreset::Preview | ObservationPreset::PreviewState | ObservationPreset::FullPreview => {
             // the mechanical part first (the 9 sensors or the 10 states), then the road taps
@@ -1117,6 +1136,54 @@ fn write_obs<R: Real>(
                         *o = src[l];
                     }
                 }
+            }
+        }
+    }
+}
+
+/// Where [`BatchEnv::step_in`] and [`BatchEnv::reset_streams_in`] write the observations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObsLayout {
+    /// Row-major, `n × obs_dim`: car `i`'s channel `c` at `i · obs_dim + c` ([`VecEnv`]'s layout).
+    Rows,
+    /// Channel-major per block of [`LANES`] cars, the kernel's own order: car `i`'s channel `c` at
+    /// `(i / LANES · obs_dim + c) · LANES + i % LANES`, `ceil(n / LANES) · LANES · obs_dim` values
+    /// (the last block's lanes past car n − 1 are left as they were). A policy that computes its
+    /// networks lane-parallel reads a channel of consecutive cars as one run of values, instead
+    /// of transposing the rows back (the trainer's forward pass: a quarter of a training run's
+    /// CPU time was that copy, perf). For the `paper`, `sensors` and `full` observations.
+    LaneBlocks,
+}
+
+/// Values of `n` cars' observations with `obs_dim` channels in `layout`.
+pub fn obs_len(layout: ObsLayout, n: usize, obs_dim: usize) -> usize {
+    match layout {
+        ObsLayout::Rows => n * obs_dim,
+        ObsLayout::LaneBlocks => n.div_ceil(LANES) * LANES * obs_dim,
+    }
+}
+
+/// Length of one tile's observations of `real` lanes in `layout`.
+fn obs_region_len(layout: ObsLayout, real: usize, od: usize) -> usize {
+    match layout {
+        ObsLayout::Rows => real * od,
+        ObsLayout::LaneBlocks => LANES * od,
+    }
+}
+
+/// A tile's observations: the start of `rest` (which begins at the tile's first value).
+fn obs_region(layout: ObsLayout, rest: &mut [f32], real: usize, od: usize) -> &mut [f32] {
+    &mut rest[..obs_region_len(layout, real, od)]
+}
+
+/// A tile's channel-major `block` into `out`, in `layout`, for the first `real` lanes.
+#[inline(always)]
+fn put_obs<const C: usize>(layout: ObsLayout, block: &[[f32; LANES]; C], real: usize, out: &mut [f32]) {
+    match layout {
+        ObsLayout::Rows => transpose_rows(block, real, out),
+        ObsLayout::LaneBlocks => {
+            for (dst, src) in out.chunks_exact_mut(LANES).zip(block) {
+                dst[..real].copy_from_slice(&src[..real]);
             }
         }
     }
@@ -1196,7 +1263,9 @@ fn transpose8x8<const C: usize>(block: &[[f32; LANES]; C], lane: usize, dst: &mu
 /// Everything one chunk of cars needs for a step.
 struct ChunkOut<'a> {
     actions: &'a [f32],
+    /// In `layout`.
     obs: &'a mut [f32],
+    layout: ObsLayout,
     rewards: &'a mut [f32],
     terminated: &'a mut [u8],
     truncated: &'a mut [u8],
@@ -1427,7 +1496,8 @@ impl<R: Lanes> Batch<R> {
         } else {
             Self::end_episodes(t, real, cost, rewards, terminated, truncated, k, &d.course, end_pos);
         }
-        write_obs(t, real, cfg.observation, d, end_pos, &mut out.obs[base * od..(base + real) * od], obs);
+        let region = obs_region(out.layout, &mut out.obs[base * od..], real, od);
+        write_obs(t, real, cfg.observation, d, end_pos, out.layout, region, obs);
     }
 
     /// The flags and rewards of a tile some of whose lanes end their episode or start a new one,
@@ -1512,7 +1582,7 @@ impl VecEnv for BatchEnv {
     }
 
     fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
-        with_batch!(&mut self.inner, b => b.step(actions, out))
+        with_batch!(&mut self.inner, b => b.step(ObsLayout::Rows, actions, out))
     }
 
     fn metrics(&mut self) -> Result<Metrics, EnvError> {
@@ -1531,13 +1601,29 @@ impl VecEnv for BatchEnv {
 impl<R: Lanes> Batch<R> {
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
         match self.config.road.streams {
-            0 => self.reset_streams(seed, &|car| car as u64, obs),
-            k => self.reset_streams(seed, &|car| car as u64 % k, obs),
+            0 => self.reset_streams(ObsLayout::Rows, seed, &|car| car as u64, obs),
+            k => self.reset_streams(ObsLayout::Rows, seed, &|car| car as u64 % k, obs),
         }
     }
 
-    fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
-        check_step_buffers(&self.spec, actions, &out)?;
+    /// Checks that the preset has `layout` and that `got` observation values are its length.
+    fn check_layout(&self, layout: ObsLayout, got: usize) -> Result<(), EnvError> {
+        if layout == ObsLayout::LaneBlocks && !self.config.observation.has_lane_blocks() {
+            return Err(EnvError::Config(format!(
+                "observation = {:?} has no lane-block layout (paper, sensors and full have one)",
+                self.config.observation
+            )));
+        }
+        let expected = obs_len(layout, self.num_cars(), self.spec.obs_dim);
+        if got != expected {
+            return Err(EnvError::WrongLength { what: "obs", expected, got });
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, layout: ObsLayout, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
+        self.check_layout(layout, out.obs.len())?;
+        check_step_buffers_with(&self.spec, out.obs.len(), actions, &out)?;
         check_actions_finite(actions, self.spec.act_dim)?;
         if !self.is_reset {
             return Err(EnvError::NotReset);
@@ -1549,6 +1635,7 @@ impl<R: Lanes> Batch<R> {
             let chunk = ChunkOut {
                 actions,
                 obs: out.obs,
+                layout,
                 rewards: out.rewards,
                 terminated: out.terminated,
                 truncated: out.truncated,
@@ -1564,7 +1651,7 @@ impl<R: Lanes> Batch<R> {
                 .zip(out.terminated.chunks_mut(CHUNK_CARS))
                 .zip(out.truncated.chunks_mut(CHUNK_CARS))
                 .map(|(((((tiles, actions), obs), rewards), terminated), truncated)| {
-                    (tiles, ChunkOut { actions, obs, rewards, terminated, truncated })
+                    (tiles, ChunkOut { actions, obs, layout, rewards, terminated, truncated })
                 })
                 .collect();
             if rayon::current_thread_index().is_none() {

@@ -642,6 +642,14 @@ pub enum ObservationPreset {
     FullPreview,
 }
 
+impl ObservationPreset {
+    /// Whether the env can write this observation in lane blocks
+    /// ([`crate::batch::ObsLayout::LaneBlocks`]): `paper`, `sensors` and `full`.
+    pub fn has_lane_blocks(self) -> bool {
+        matches!(self, Self::Paper | Self::Sensors | Self::Full)
+    }
+}
+
 /// Most physics steps the rear wheel may lag the front wheel on a delayed road (the history each
 /// car keeps): 10 000 steps, i.e. 2.8 m at 0.28 m/s with the 1 ms default step.
 pub const MAX_DELAY_STEPS: f64 = 10_000.0;

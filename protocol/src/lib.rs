@@ -73,5 +73,8 @@ pub mod wire;
 
 pub use client::{send_control_bytes, server_info, RemoteEnv, RemoteEnvOptions, StepView};
 pub use server::{EnvFactory, Server, ServerOptions};
-pub use vecenv::{check_actions_finite, check_step_buffers, CarState, EnvError, EnvSpec, Metrics, StepBuffers, VecEnv};
+pub use vecenv::{
+    check_actions_finite, check_step_buffers, check_step_buffers_with, CarState, EnvError, EnvSpec, Metrics,
+    StepBuffers, VecEnv,
+};
 pub use wire::{ServiceNames, PROTOCOL_VERSION};

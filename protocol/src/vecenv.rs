@@ -225,10 +225,20 @@ impl CarState {
 
 /// Checks the lengths of a step's buffers against `spec`; implementations call it first.
 pub fn check_step_buffers(spec: &EnvSpec, actions: &[f32], out: &StepBuffers<'_>) -> Result<(), EnvError> {
+    check_step_buffers_with(spec, spec.num_envs * spec.obs_dim, actions, out)
+}
+
+/// [`check_step_buffers`] for observations of `obs_len` values (an env's own layout of them).
+pub fn check_step_buffers_with(
+    spec: &EnvSpec,
+    obs_len: usize,
+    actions: &[f32],
+    out: &StepBuffers<'_>,
+) -> Result<(), EnvError> {
     let n = spec.num_envs;
     let want = [
         ("actions", n * spec.act_dim, actions.len()),
-        ("obs", n * spec.obs_dim, out.obs.len()),
+        ("obs", obs_len, out.obs.len()),
         ("rewards", n, out.rewards.len()),
         ("terminated", n, out.terminated.len()),
         ("truncated", n, out.truncated.len()),

@@ -1,4 +1,6 @@
-//! MLP forward pass next to the env step, N = 4096 cars (seeded inputs).
+//! MLP forward pass next to the env step, N = 4096 cars (seeded inputs), and the forward pass of
+//! a generation's population (one network per individual on its own K roads: the GA's K = 8 and
+//! the strategies' K = 2, as `train` runs them on one thread).
 //!
 //! `cargo bench -p halfcar-trainer --bench mlp`
 
@@ -6,6 +8,7 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use halfcar_env::params::ObservationPreset;
 use halfcar_env::{BatchEnv, Config};
 use halfcar_protocol::{StepBuffers, VecEnv};
+use halfcar_trainer::mlp::Population;
 use halfcar_trainer::policy::{Policy, Requirements};
 use halfcar_trainer::train::Preset;
 use std::hint::black_box;
@@ -49,6 +52,39 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
+
+    // a thread's half of a generation: 32 individuals × K roads
+    let cfg = Config::default();
+    let arch = Preset::neuro_ga().arch;
+    for k in [8usize, 2] {
+        let n = 32 * k;
+        let mut env = BatchEnv::new(cfg.clone(), n).unwrap();
+        let spec = env.spec().clone();
+        let od = spec.obs_dim;
+        let mut o = vec![0.0f32; n * od];
+        env.reset(3, &mut o).unwrap();
+        let mut pols: Vec<_> = (0..32)
+            .map(|i| {
+                let mut r = halfcar_trainer::ga::Rng::new(i);
+                let g: Vec<f64> = (0..arch.genes(od)).map(|_| (r.uniform() * 2.0 - 1.0) * 0.5).collect();
+                arch.policy(od, &g, Requirements::default(), "bench")
+            })
+            .collect();
+        for p in &mut pols {
+            p.reset(&spec);
+        }
+        let mut pop = Population::new(&pols, k).unwrap();
+        let mut act = vec![0.0f32; n * 2];
+        let mut g = c.benchmark_group(format!("population 32 x {k} cars"));
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("MLP forward {}", arch.describe(od)), |b| {
+            b.iter(|| {
+                pop.forward(black_box(&o), od, &mut act, 2);
+                black_box(&act);
+            })
+        });
+        g.finish();
+    }
 }
 
 criterion_group!(benches, bench);

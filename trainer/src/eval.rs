@@ -25,6 +25,7 @@ use crate::policy::{Passive, Policy, Requirements};
 use crate::run::spec::{Fitness, Preset};
 use anyhow::{Context, Result};
 use halfcar_env::batch::observation_channels;
+use halfcar_env::batch::{obs_len, ObsLayout};
 use halfcar_env::params::{Config, ControlMode, ObservationPreset};
 use halfcar_env::rng::mix64;
 use halfcar_env::summary::{Summary, HEADLINE};
@@ -360,26 +361,33 @@ impl LocalEvaluator {
             .map(|(env, pols)| {
                 let cars = pols.len() * k;
                 let (od, ad) = (spec.obs_dim, spec.act_dim);
-                let mut obs = vec![0.0f32; cars * od];
-                let mut act = vec![0.0f32; cars * ad];
-                let (mut rew, mut term, mut trunc) = (vec![0.0f32; cars], vec![0u8; cars], vec![0u8; cars]);
-                let mut dead = vec![false; cars];
-                env.reset_streams(seed, &|car| (car % k) as u64, &mut obs)?;
                 for p in pols.iter_mut() {
                     p.reset(spec);
                 }
-                // fewer cars per individual than a forward tile has lanes (a scenario's one
-                // road): the individuals share tiles, one network per lane (same bits)
+                // cars per individual not a multiple of a forward tile's lanes (the GA's 8 roads,
+                // a strategy's 2, a scenario's one): the individuals share tiles, one network
+                // per lane (same bits), which read the env's observations in its own lane blocks
+                // where the preset has them (no transposes between the two: the same values)
                 let mut pop = if k % TILE != 0 { Population::new(pols, k) } else { None };
+                let layout = match &pop {
+                    Some(_) if self.config.observation.has_lane_blocks() => ObsLayout::LaneBlocks,
+                    _ => ObsLayout::Rows,
+                };
+                let mut obs = vec![0.0f32; obs_len(layout, cars, od)];
+                let mut act = vec![0.0f32; cars * ad];
+                let (mut rew, mut term, mut trunc) = (vec![0.0f32; cars], vec![0u8; cars], vec![0u8; cars]);
+                let mut dead = vec![false; cars];
+                env.reset_streams_in(layout, seed, &|car| (car % k) as u64, &mut obs)?;
                 for _ in 0..spec.max_episode_steps {
                     if let Some(pop) = &mut pop {
-                        pop.forward(&obs, od, &mut act, ad);
+                        pop.forward_in(layout, &obs, od, &mut act, ad);
                     } else {
                         for (j, p) in pols.iter_mut().enumerate() {
                             p.act(spec, &obs[j * k * od..(j + 1) * k * od], &mut act[j * k * ad..(j + 1) * k * ad]);
                         }
                     }
-                    env.step(
+                    env.step_in(
+                        layout,
                         &act,
                         StepBuffers { obs: &mut obs, rewards: &mut rew, terminated: &mut term, truncated: &mut trunc },
                     )?;

@@ -14,12 +14,18 @@
 //! depend on how cars are grouped.
 
 use crate::policy::{Policy, Requirements};
+use halfcar_env::batch::{obs_len, ObsLayout, LANES};
 use halfcar_protocol::EnvSpec;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// Cars per forward tile (8 f32: one AVX register; a generation's K = 8 roads fill one tile).
-pub const TILE: usize = 8;
+/// Cars per forward tile: 16 f32, one AVX-512 register (two AVX ones). A tile of 16 lanes runs
+/// in about the time of one of 8 where the vector units are 512 bits wide (the forward pass of a
+/// `neuro` training run took half the CPU time with tiles of 8).
+pub const TILE: usize = 16;
+
+// a tile of the forward pass is a run of lanes of one of the env's blocks (`ObsLayout::LaneBlocks`)
+const _: () = assert!(LANES % TILE == 0);
 
 /// A neuron's transfer function.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -173,8 +179,8 @@ impl Mlp {
 pub struct Scratch {
     a: Vec<[f32; TILE]>,
     b: Vec<[f32; TILE]>,
-    /// Per network input: observation channel, scale, offset.
-    maps: Vec<(usize, f32, f32)>,
+    /// Per network input: scale (with the env adaptation), offset.
+    maps: Vec<(f32, f32)>,
 }
 
 /// Where a tile's lanes take a network parameter from: one network for all lanes (a broadcast)
@@ -213,15 +219,22 @@ fn forward_tile_with(shape: &MlpShape, params: &impl LaneParams, s: &mut Scratch
         let (wo, bo) = shape.layer_offsets(l);
         let act = if l + 1 == nl { shape.output } else { shape.hidden };
         let (inp, out) = (&s.a[..ni], &mut s.b[..no]);
-        for (j, o) in out.iter_mut().enumerate() {
-            let mut acc = params.lanes(bo + j);
-            for (i, x) in inp.iter().enumerate() {
-                let wi = params.lanes(wo + j * ni + i);
-                for k in 0..TILE {
-                    acc[k] += wi[k] * x[k];
-                }
-            }
-            *o = acc;
+        // the neurons in blocks: one neuron at a time is one chain of dependent adds per tile,
+        // which left the core waiting on the adder's latency (the forward pass was half of a
+        // `neuro` training run); a block's accumulators are independent chains that share each
+        // input's load. The largest block is as many tiles as the vector registers hold
+        // with room for the input and the weight.
+        let mut j = 0;
+        while no - j >= BLOCK {
+            neurons::<BLOCK>(params, wo, bo, ni, j, inp, &mut out[j..j + BLOCK]);
+            j += BLOCK;
+        }
+        while no - j >= 2 {
+            neurons::<2>(params, wo, bo, ni, j, inp, &mut out[j..j + 2]);
+            j += 2;
+        }
+        if j < no {
+            neurons::<1>(params, wo, bo, ni, j, inp, &mut out[j..j + 1]);
         }
         // the sigmoid over the whole layer at once: its `exp` is a long dependent chain, and the
         // layer's neurons give the core independent chains to overlap (one neuron at a time left
@@ -239,6 +252,54 @@ fn forward_tile_with(shape: &MlpShape, params: &impl LaneParams, s: &mut Scratch
     }
 }
 
+/// Neurons `j0..j0 + NB` of a layer (weights at `wo`, row-major, `ni` inputs; biases at `bo`) on
+/// the tile `inp`, into `out`. Each lane's sum is its bias plus `w[j][i] · x[i]` in input order,
+/// added one at a time: the same operations in the same order as one neuron alone, so the bits
+/// do not depend on the block size.
+#[inline(always)]
+fn neurons<const NB: usize>(
+    params: &impl LaneParams,
+    wo: usize,
+    bo: usize,
+    ni: usize,
+    j0: usize,
+    inp: &[[f32; TILE]],
+    out: &mut [[f32; TILE]],
+) {
+    let mut acc: [[f32; TILE]; NB] = std::array::from_fn(|q| params.lanes(bo + j0 + q));
+    for (i, x) in inp.iter().enumerate() {
+        // an index loop with a call per neuron, and the block sizes in straight-line loops: a
+        // first version (a loop over `acc.iter_mut()` with the lane loop inline, the block size
+        // chosen by a `match` inside a loop) kept the accumulators on the stack and went scalar
+        #[allow(clippy::needless_range_loop)]
+        for q in 0..NB {
+            let w = params.lanes(wo + (j0 + q) * ni + i);
+            madd(&mut acc[q], w, x);
+        }
+    }
+    out[..NB].copy_from_slice(&acc);
+}
+
+/// `a += w · x` lane by lane (a multiply, then an add: no fused multiply-add, whose rounding
+/// would differ from the scalar code's).
+#[inline(always)]
+fn madd(a: &mut [f32; TILE], w: [f32; TILE], x: &[f32; TILE]) {
+    for k in 0..TILE {
+        a[k] += w[k] * x[k];
+    }
+}
+
+/// Neurons per block of [`neurons`]: accumulators for a block, plus an input and a weight, in
+/// the vector registers (a tile is one 512-bit register with AVX-512, of which there are 32;
+/// two of the 16 256-bit registers with AVX; four of the 16 128-bit ones otherwise).
+const BLOCK: usize = if cfg!(target_feature = "avx512f") {
+    8
+} else if cfg!(target_feature = "avx") {
+    4
+} else {
+    2
+};
+
 /// [`forward_tile_with`] of one network on every lane.
 #[inline(never)]
 fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
@@ -249,6 +310,67 @@ fn forward_tile(mlp: &Mlp, s: &mut Scratch) {
 #[inline(never)]
 fn forward_tile_per_lane(shape: &MlpShape, params: &[[f32; TILE]], s: &mut Scratch) {
     forward_tile_with(shape, &PerLane(params), s)
+}
+
+/// Writes a tile's network inputs into `a`: `a[i][l] = rows[l][inputs[i]] · sc[l] + of[l]` with
+/// `(sc, of) = map(i)`, for the tile's rows (row-major, `obs_dim` channels; the lanes past the
+/// last row get `0 · sc + of`, and their outputs are never stored). The gather is plain copies and
+/// the affine map runs on whole tiles, with one car's multiply and add per lane (the same bits):
+/// 1.7× faster than the multiply-add in the gather loop (a quarter of a training run's CPU time
+/// was that loop). An 8 × 8 register transpose of the rows was no faster than the copies.
+#[inline(always)]
+fn load_inputs(
+    a: &mut [[f32; TILE]],
+    rows: &[f32],
+    obs_dim: usize,
+    inputs: &[usize],
+    map: impl Fn(usize) -> ([f32; TILE], [f32; TILE]),
+) {
+    let a = &mut a[..inputs.len()];
+    if rows.len() < TILE * obs_dim {
+        a.fill([0.0; TILE]);
+    }
+    for (l, row) in rows.chunks_exact(obs_dim).enumerate() {
+        for (col, &c) in a.iter_mut().zip(inputs) {
+            col[l] = row[c];
+        }
+    }
+    affine_inputs(a, map);
+}
+
+/// `a[i] = a[i] · sc + of` lane by lane, `(sc, of) = map(i)`: a tile's raw inputs mapped.
+#[inline(always)]
+fn affine_inputs(a: &mut [[f32; TILE]], map: impl Fn(usize) -> ([f32; TILE], [f32; TILE])) {
+    for (i, col) in a.iter_mut().enumerate() {
+        let (sc, of) = map(i);
+        for l in 0..TILE {
+            col[l] = col[l] * sc[l] + of[l];
+        }
+    }
+}
+
+/// Writes a tile's network outputs `y` to its first `m` cars' action rows (`act_dim` channels,
+/// from the tile's first car on): output `j` goes to channel `outputs[j]` as
+/// `y[j] · sc + of` clipped to [−1, 1], with `(sc, of) = map(j)`.
+#[inline(always)]
+fn store_outputs(
+    y: &[[f32; TILE]],
+    actions: &mut [f32],
+    m: usize,
+    act_dim: usize,
+    outputs: &[usize],
+    map: impl Fn(usize) -> ([f32; TILE], [f32; TILE]),
+) {
+    for (j, &ch) in outputs.iter().enumerate() {
+        let (sc, of) = map(j);
+        let mut v = [0.0f32; TILE];
+        for l in 0..TILE {
+            v[l] = (y[j][l] * sc[l] + of[l]).clamp(-1.0, 1.0);
+        }
+        for (row, &v) in actions.chunks_mut(act_dim).zip(&v[..m]) {
+            row[ch] = v;
+        }
+    }
 }
 
 /// One network of a [`NetPolicy`] with the affine maps around it.
@@ -369,30 +491,20 @@ fn forward_cars(
         let width = net.mlp.shape.layers.iter().copied().max().unwrap();
         s.a.resize(width.max(s.a.len()), [0.0; TILE]);
         s.b.resize(width.max(s.b.len()), [0.0; TILE]);
-        // per input: channel, scale (with the env adaptation), offset
         s.maps.clear();
-        s.maps.extend((0..ni).map(|i| {
-            let c = net.inputs[i];
-            (c, net.in_scale[i] * adapt.get(c).copied().unwrap_or(1.0), net.in_offset[i])
-        }));
+        s.maps.extend(
+            (0..ni).map(|i| (net.in_scale[i] * adapt.get(net.inputs[i]).copied().unwrap_or(1.0), net.in_offset[i])),
+        );
         let mut base = 0;
         while base < n {
             let m = (n - base).min(TILE);
             let rows = &obs[base * obs_dim..(base + m) * obs_dim];
-            for (col, &(c, sc, of)) in s.a.iter_mut().zip(&s.maps) {
-                *col = [0.0; TILE];
-                for (v, row) in col.iter_mut().zip(rows.chunks_exact(obs_dim)) {
-                    *v = row[c] * sc + of;
-                }
-            }
+            let maps = &s.maps;
+            load_inputs(&mut s.a, rows, obs_dim, &net.inputs, |i| ([maps[i].0; TILE], [maps[i].1; TILE]));
             forward_tile(&net.mlp, s);
-            for (j, &ch) in net.outputs.iter().enumerate() {
-                let (sc, of) = (net.out_scale[j], net.out_offset[j]);
-                let col = &s.a[j];
-                for k in 0..m {
-                    actions[(base + k) * act_dim + ch] = (col[k] * sc + of).clamp(-1.0, 1.0);
-                }
-            }
+            store_outputs(&s.a, &mut actions[base * act_dim..], m, act_dim, &net.outputs, |j| {
+                ([net.out_scale[j]; TILE], [net.out_offset[j]; TILE])
+            });
             // forward_tile swapped a/b an odd or even number of times, which does not matter:
             // the inputs are rewritten into `a` each tile
             base += m;
@@ -402,8 +514,9 @@ fn forward_cars(
 
 /// Many [`NetPolicy`]s of one layout (the same networks' shapes, inputs and outputs), `k` cars
 /// each, computed together: a tile's lanes are consecutive cars, each with its own policy's
-/// network. The GA's individuals on a road of their own (`k` = 1, a scenario's event) would
-/// otherwise fill one lane of eight. Every car gets the bits its own policy's
+/// network. Individuals on fewer roads than a tile has lanes (a scenario's event: `k` = 1; the
+/// strategies' 2 and the GA's 8 roads) would otherwise fill part of a tile each. Every car gets
+/// the bits its own policy's
 /// [`NetPolicy::forward`] gives (same operations in the same order per lane).
 pub struct Population {
     cars: usize,
@@ -482,7 +595,12 @@ impl Population {
 
     /// Actions of every car, as [`NetPolicy::forward`] of each policy on its `k` cars.
     pub fn forward(&mut self, obs: &[f32], obs_dim: usize, actions: &mut [f32], act_dim: usize) {
-        assert_eq!(obs.len(), self.cars * obs_dim, "observations of {} cars", self.cars);
+        self.forward_in(ObsLayout::Rows, obs, obs_dim, actions, act_dim)
+    }
+
+    /// [`Population::forward`] on observations in `layout` (the same actions, to the bit).
+    pub fn forward_in(&mut self, layout: ObsLayout, obs: &[f32], obs_dim: usize, actions: &mut [f32], act_dim: usize) {
+        assert_eq!(obs.len(), obs_len(layout, self.cars, obs_dim), "observations of {} cars", self.cars);
         assert_eq!(actions.len(), self.cars * act_dim, "actions of {} cars", self.cars);
         let s = &mut self.scratch;
         for net in &self.nets {
@@ -493,22 +611,24 @@ impl Population {
             for t in 0..self.cars.div_ceil(TILE) {
                 let base = t * TILE;
                 let m = (self.cars - base).min(TILE);
-                let rows = &obs[base * obs_dim..(base + m) * obs_dim];
-                for (i, (col, &c)) in s.a.iter_mut().zip(&net.inputs).enumerate() {
-                    let (sc, of) = (&net.in_scale[t * ni + i], &net.in_offset[t * ni + i]);
-                    *col = [0.0; TILE];
-                    for (l, row) in rows.chunks_exact(obs_dim).enumerate() {
-                        col[l] = row[c] * sc[l] + of[l];
+                let map = |i| (net.in_scale[t * ni + i], net.in_offset[t * ni + i]);
+                match layout {
+                    ObsLayout::Rows => {
+                        load_inputs(&mut s.a, &obs[base * obs_dim..(base + m) * obs_dim], obs_dim, &net.inputs, map)
+                    }
+                    ObsLayout::LaneBlocks => {
+                        // the tile's lanes are a run of one block of the env's lanes
+                        let block = &obs[base / LANES * LANES * obs_dim..][..LANES * obs_dim];
+                        for (col, &c) in s.a.iter_mut().zip(&net.inputs) {
+                            col.copy_from_slice(&block[c * LANES + base % LANES..][..TILE]);
+                        }
+                        affine_inputs(&mut s.a[..ni], map);
                     }
                 }
                 forward_tile_per_lane(&net.shape, &net.params[t * np..(t + 1) * np], s);
-                for (j, &ch) in net.outputs.iter().enumerate() {
-                    let (sc, of) = (&net.out_scale[t * no + j], &net.out_offset[t * no + j]);
-                    let col = &s.a[j];
-                    for l in 0..m {
-                        actions[(base + l) * act_dim + ch] = (col[l] * sc[l] + of[l]).clamp(-1.0, 1.0);
-                    }
-                }
+                store_outputs(&s.a, &mut actions[base * act_dim..], m, act_dim, &net.outputs, |j| {
+                    (net.out_scale[t * no + j], net.out_offset[t * no + j])
+                });
             }
         }
     }
@@ -566,7 +686,8 @@ mod tests {
             p.adapt_to(&[1.5, 2.0, 0.5]);
             p
         };
-        for (npol, k) in [(1usize, 1usize), (9, 1), (3, 3), (2, 8), (5, 5)] {
+        // (9, 8): 72 cars, a second block of the env's 64 lanes
+        for (npol, k) in [(1usize, 1usize), (9, 1), (3, 3), (2, 8), (5, 5), (9, 8)] {
             let mut pols: Vec<NetPolicy> = (0..npol).map(policy).collect();
             let cars = npol * k;
             let obs: Vec<f32> = (0..cars * 3).map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.4).collect();
@@ -575,12 +696,21 @@ mod tests {
                 p.forward(&obs[j * k * 3..(j + 1) * k * 3], 3, &mut want[j * k * 2..(j + 1) * k * 2], 2);
             }
             let mut got = vec![f32::NAN; cars * 2];
-            Population::new(&pols, k).unwrap().forward(&obs, 3, &mut got, 2);
-            assert_eq!(
-                got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                "{npol} policies × {k} cars"
-            );
+            let mut pop = Population::new(&pols, k).unwrap();
+            pop.forward(&obs, 3, &mut got, 2);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{npol} policies × {k} cars");
+            // the same observations in the env's lane blocks (padding lanes NaN: never read
+            // into a stored action)
+            let mut blocks = vec![f32::NAN; obs_len(ObsLayout::LaneBlocks, cars, 3)];
+            for car in 0..cars {
+                for ch in 0..3 {
+                    blocks[(car / LANES * 3 + ch) * LANES + car % LANES] = obs[car * 3 + ch];
+                }
+            }
+            let mut got = vec![f32::NAN; cars * 2];
+            pop.forward_in(ObsLayout::LaneBlocks, &blocks, 3, &mut got, 2);
+            assert_eq!(bits(&got), bits(&want), "{npol} policies × {k} cars, lane blocks");
         }
         // a different layout is refused
         let mut other = policy(0);

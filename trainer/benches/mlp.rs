@@ -1,4 +1,4 @@
-//! MLP forward pass next to the env step, N = 4096 cars (seeded inputs), and the forward pass of
+//! MLP forward pass next to the env step, N = 4096 cars (seeded inputs), of one car, and of
 //! a generation's population (one network per individual on its own K roads: the GA's K = 8 and
 //! the strategies' K = 2, as `train` runs them on one thread).
 //!
@@ -51,6 +51,25 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    g.finish();
+
+    // one car a call (a Python `RustPolicy`, a scenario's event, the FMU's controller)
+    let cfg = Config::default();
+    let mut env = BatchEnv::new(cfg.clone(), 1).unwrap();
+    let spec = env.spec().clone();
+    let mut o = vec![0.0f32; spec.obs_dim];
+    env.reset(3, &mut o).unwrap();
+    let arch = Preset::neuro_ga().arch;
+    let mut pol = arch.policy(spec.obs_dim, &genes(arch.genes(spec.obs_dim)), Requirements::default(), "bench");
+    let mut act = vec![0.0f32; 2];
+    let mut g = c.benchmark_group("N=1");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function(format!("MLP forward {}", arch.describe(spec.obs_dim)), |b| {
+        b.iter(|| {
+            pol.act(&spec, black_box(&o), &mut act);
+            black_box(&act);
+        })
+    });
     g.finish();
 
     // a thread's half of a generation: 32 individuals × K roads

@@ -187,6 +187,8 @@ pub struct Scratch {
 /// or one network per lane ([`Population`]). Both give each lane the same operations in the same
 /// order, so a car's outputs have the same bits whichever way it is computed.
 trait LaneParams {
+    /// Neurons per block of [`neurons`].
+    const BLOCK: usize;
     fn lanes(&self, p: usize) -> [f32; TILE];
 }
 
@@ -194,6 +196,10 @@ trait LaneParams {
 struct Shared<'a>(&'a [f32]);
 
 impl LaneParams for Shared<'_> {
+    // one neuron at a time: blocks of broadcast weights LLVM compiled to scalar code with a
+    // stack slot per lane (`--bench mlp`: one car 1.13 µs instead of 0.26, a 512-seed scenario
+    // grid of a network 1.7× as long)
+    const BLOCK: usize = 1;
     #[inline(always)]
     fn lanes(&self, p: usize) -> [f32; TILE] {
         [self.0[p]; TILE]
@@ -204,6 +210,7 @@ impl LaneParams for Shared<'_> {
 struct PerLane<'a>(&'a [[f32; TILE]]);
 
 impl LaneParams for PerLane<'_> {
+    const BLOCK: usize = BLOCK;
     #[inline(always)]
     fn lanes(&self, p: usize) -> [f32; TILE] {
         self.0[p]
@@ -212,7 +219,7 @@ impl LaneParams for PerLane<'_> {
 
 /// Forward pass of one tile already in SoA form in `s.a[0..inputs]`; leaves the outputs in `s.a`.
 #[inline(always)]
-fn forward_tile_with(shape: &MlpShape, params: &impl LaneParams, s: &mut Scratch) {
+fn forward_tile_with<P: LaneParams>(shape: &MlpShape, params: &P, s: &mut Scratch) {
     let nl = shape.layers.len() - 1;
     for l in 0..nl {
         let (ni, no) = (shape.layers[l], shape.layers[l + 1]);
@@ -225,16 +232,17 @@ fn forward_tile_with(shape: &MlpShape, params: &impl LaneParams, s: &mut Scratch
         // input's load. The largest block is as many tiles as the vector registers hold
         // with room for the input and the weight.
         let mut j = 0;
-        while no - j >= BLOCK {
+        while P::BLOCK == BLOCK && no - j >= BLOCK {
             neurons::<BLOCK>(params, wo, bo, ni, j, inp, &mut out[j..j + BLOCK]);
             j += BLOCK;
         }
-        while no - j >= 2 {
+        while P::BLOCK > 1 && no - j >= 2 {
             neurons::<2>(params, wo, bo, ni, j, inp, &mut out[j..j + 2]);
             j += 2;
         }
-        if j < no {
+        while j < no {
             neurons::<1>(params, wo, bo, ni, j, inp, &mut out[j..j + 1]);
+            j += 1;
         }
         // the sigmoid over the whole layer at once: its `exp` is a long dependent chain, and the
         // layer's neurons give the core independent chains to overlap (one neuron at a time left

@@ -1048,8 +1048,8 @@ fn sensors<R: Real>(t: &Tile<R>, l: usize, p: &Plant<R>) -> [R; 9] {
     crate::model::sensor_values(&x, [t.acc_b[l], t.acc_th[l], t.acc_p[l]], p)
 }
 
-/// Writes the observations of the first `real` lanes, row-major (`real × obs_dim`); the road
-/// horizon is in history slot `newest`.
+/// Writes the observations of the first `real` lanes in `layout` (row-major: `real × obs_dim`;
+/// lane blocks: the tile's `obs_dim × LANES`); the road horizon is in history slot `newest`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn write_obs<R: Real>(
@@ -1608,12 +1608,7 @@ impl<R: Lanes> Batch<R> {
 
     /// Checks that the preset has `layout` and that `got` observation values are its length.
     fn check_layout(&self, layout: ObsLayout, got: usize) -> Result<(), EnvError> {
-        if layout == ObsLayout::LaneBlocks && !self.config.observation.has_lane_blocks() {
-            return Err(EnvError::Config(format!(
-                "observation = {:?} has no lane-block layout (paper, sensors and full have one)",
-                self.config.observation
-            )));
-        }
+        self.check_has_layout(layout)?;
         let expected = obs_len(layout, self.num_cars(), self.spec.obs_dim);
         if got != expected {
             return Err(EnvError::WrongLength { what: "obs", expected, got });
@@ -1621,9 +1616,20 @@ impl<R: Lanes> Batch<R> {
         Ok(())
     }
 
+    /// Checks that the preset has `layout`.
+    fn check_has_layout(&self, layout: ObsLayout) -> Result<(), EnvError> {
+        if layout == ObsLayout::LaneBlocks && !self.config.observation.has_lane_blocks() {
+            return Err(EnvError::Config(format!(
+                "observation = {:?} has no lane-block layout (paper, sensors and full have one)",
+                self.config.observation
+            )));
+        }
+        Ok(())
+    }
+
     fn step(&mut self, layout: ObsLayout, actions: &[f32], out: StepBuffers<'_>) -> Result<(), EnvError> {
-        self.check_layout(layout, out.obs.len())?;
-        check_step_buffers_with(&self.spec, out.obs.len(), actions, &out)?;
+        self.check_has_layout(layout)?;
+        check_step_buffers_with(&self.spec, obs_len(layout, self.num_cars(), self.spec.obs_dim), actions, &out)?;
         check_actions_finite(actions, self.spec.act_dim)?;
         if !self.is_reset {
             return Err(EnvError::NotReset);

@@ -324,8 +324,9 @@ fn forward_tile_per_lane(shape: &MlpShape, params: &[[f32; TILE]], s: &mut Scrat
 /// `(sc, of) = map(i)`, for the tile's rows (row-major, `obs_dim` channels; the lanes past the
 /// last row get `0 · sc + of`, and their outputs are never stored). The gather is plain copies and
 /// the affine map runs on whole tiles, with one car's multiply and add per lane (the same bits):
-/// 1.7× faster than the multiply-add in the gather loop (a quarter of a training run's CPU time
-/// was that loop). An 8 × 8 register transpose of the rows was no faster than the copies.
+/// in a stand-alone copy 1.7× faster than the multiply-add inside the gather loop, which took a
+/// quarter of a training run's CPU time. An 8 × 8 register transpose of the rows was no faster
+/// than the copies.
 #[inline(always)]
 fn load_inputs(
     a: &mut [[f32; TILE]],
@@ -524,8 +525,8 @@ fn forward_cars(
 /// each, computed together: a tile's lanes are consecutive cars, each with its own policy's
 /// network. Individuals on fewer roads than a tile has lanes (a scenario's event: `k` = 1; the
 /// strategies' 2 and the GA's 8 roads) would otherwise fill part of a tile each. Every car gets
-/// the bits its own policy's
-/// [`NetPolicy::forward`] gives (same operations in the same order per lane).
+/// the bits its own policy's [`NetPolicy::forward`] gives (same operations in the same order per
+/// lane).
 pub struct Population {
     cars: usize,
     nets: Vec<LaneNets>,

@@ -197,23 +197,21 @@ impl CmaEs {
         }
     }
 
-    /// `B D z` (the step before σ).
-    fn y_of(&self, z: &[f64]) -> Vec<f64> {
-        let n = self.n;
+    /// `B D z` of every `z` (the steps before σ).
+    fn ys_of(&self, zs: &[&[f64]]) -> Vec<Vec<f64>> {
+        let dzs: Vec<Vec<f64>> = zs.iter().map(|z| z.iter().zip(&self.d).map(|(z, d)| z * d).collect()).collect();
         if self.separable {
-            return z.iter().zip(&self.d).map(|(z, d)| z * d).collect();
+            return dzs;
         }
-        let dz: Vec<f64> = z.iter().zip(&self.d).map(|(z, d)| z * d).collect();
-        (0..n).map(|i| self.b[i * n..(i + 1) * n].iter().zip(&dz).map(|(b, v)| b * v).sum()).collect()
+        mat_vecs(&self.b, self.n, &dzs)
     }
 
     /// `B z`.
     fn b_of(&self, z: &[f64]) -> Vec<f64> {
-        let n = self.n;
         if self.separable {
             return z.to_vec();
         }
-        (0..n).map(|i| self.b[i * n..(i + 1) * n].iter().zip(z).map(|(b, v)| b * v).sum()).collect()
+        mat_vecs(&self.b, self.n, &[z.to_vec()]).remove(0)
     }
 
     /// Generations between decompositions.
@@ -254,12 +252,45 @@ impl CmaEs {
     }
 }
 
+/// `M v` for each `v` of `vs`, `m` row-major `n × n`: each entry's dot product summed in column
+/// order from −0, as `Iterator::sum` does (the same bits as one product at a time), with the
+/// vectors side by side so that their sums, independent chains, run in the vector lanes. One
+/// product at a time was one chain of dependent adds per entry; the 97 products of a generation of
+/// 64 individuals (`ask`'s 64, `tell`'s 33) were a sixth of a 1600-generation run's CPU time on
+/// the thread the evaluation waits for (perf).
+fn mat_vecs(m: &[f64], n: usize, vs: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let k = vs.len();
+    assert!(m.len() == n * n && vs.iter().all(|v| v.len() == n));
+    // vt[j][c] = vs[c][j]
+    let mut vt = vec![0.0; n * k];
+    for (c, v) in vs.iter().enumerate() {
+        for (j, &x) in v.iter().enumerate() {
+            vt[j * k + c] = x;
+        }
+    }
+    let mut out = vec![vec![0.0; n]; k];
+    let mut acc = vec![0.0; k];
+    for (i, row) in m.chunks_exact(n).enumerate() {
+        acc.fill(-0.0);
+        for (&a, col) in row.iter().zip(vt.chunks_exact(k)) {
+            for (s, x) in acc.iter_mut().zip(col) {
+                *s += a * x;
+            }
+        }
+        for (o, &s) in out.iter_mut().zip(&acc) {
+            o[i] = s;
+        }
+    }
+    out
+}
+
 impl Search for CmaEs {
     fn ask(&mut self) -> Vec<Vec<f64>> {
         if self.z.is_empty() {
             self.z = (0..self.lambda).map(|_| normals(&mut self.rng, self.n)).collect();
         }
-        self.z.iter().map(|z| self.y_of(z).iter().zip(&self.mean).map(|(y, m)| m + self.sigma * y).collect()).collect()
+        let zs: Vec<&[f64]> = self.z.iter().map(|z| &z[..]).collect();
+        self.ys_of(&zs).iter().map(|y| y.iter().zip(&self.mean).map(|(y, m)| m + self.sigma * y).collect()).collect()
     }
 
     fn tell(&mut self, fitness: &[f64]) {
@@ -277,8 +308,10 @@ impl Search for CmaEs {
                 *a += w * z;
             }
         }
-        let ys: Vec<Vec<f64>> = order[..mu].iter().map(|&k| self.y_of(&self.z[k])).collect();
-        let yw = self.y_of(&zw);
+        let mut zs: Vec<&[f64]> = order[..mu].iter().map(|&k| &self.z[k][..]).collect();
+        zs.push(&zw);
+        let mut ys = self.ys_of(&zs);
+        let yw = ys.pop().expect("y_w");
         for (m, y) in self.mean.iter_mut().zip(&yw) {
             *m += self.sigma * y;
         }
